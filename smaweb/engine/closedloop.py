@@ -1,0 +1,107 @@
+"""One control period: sample -> active model update -> control law -> actuate -> predict.
+
+``ClosedLoop.step`` is the whole 5 ms of work, used alike by the batch experiments (faster
+than real time) and by the real-time engine thread in ``loop.py``, which only adds the clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from . import sma
+from .control import ControlLaw, Decision, ReferenceModel
+from .estimator import ActiveModel, Differencer
+from .params import Params
+from .plant import Encoder, PlantInterface
+from .reference import reference
+
+
+class StepRecord(NamedTuple):
+    t: float  # time of the sample, s
+    r: float  # reference, m
+    y: float  # measured position, m
+    u: float  # applied u = i^2, A^2
+    z1: float  # active-model position (posterior), m
+    z1_prior: float  # its one-step prediction before the sample: "model + estimated error"
+    f1: float
+    f2: float
+    f3: float  # estimated model error, m/s, m/s^2, m/s^3
+    d_model: float  # reference-model position, m
+    T_model: float  # reference-model temperature, degC
+    xi_model: float
+    compensated: bool
+    saturated: bool
+    cutoff: bool
+    fault: bool
+    ok: bool  # a valid sample arrived this period
+
+
+class ClosedLoop:
+    """The estimator and the controller around a plant (simulated or the rig)."""
+
+    def __init__(self, p: Params, plant: PlantInterface, *, steady: bool | None = None,
+                 f3_gain: float = 1.0):  # fmt: skip
+        self.params, self.plant, self.steady = p, plant, steady
+        self.ts = p.loop.ts_s
+        self.law = ControlLaw(p.controller, self.ts, f3_gain=f3_gain)
+        self.stop = False
+        self._build(p)
+        self.reset(reset_plant=False)
+
+    def _build(self, p: Params) -> None:
+        self.wire = sma.nominal_wire(p.nominal)
+        self.sigma_m = Encoder(p, 0).sigma_m
+        self.am = ActiveModel(p.estimator, self.ts, self.sigma_m, steady=self.steady)
+
+    def reset(self, *, reset_plant: bool = True) -> None:
+        if reset_plant:
+            self.plant.reset()
+        self.model = ReferenceModel(self.wire, self.params.plant.substeps)
+        self.diff = Differencer(self.ts)
+        self.law.reset()
+        self.am.reset(self.model.state.d)
+        self.t0: float | None = None
+        self.y_last = self.model.state.d
+
+    def retune(self, p: Params) -> None:
+        """Take new parameters between steps, keeping every state that still means the same."""
+        old, self.params = self.params, p
+        self.law.retune(p.controller)
+        if p.nominal != old.nominal:
+            self.wire = sma.nominal_wire(p.nominal)
+            self.model.wire = self.wire
+        if p.estimator != old.estimator or p.plant.noise_mm != old.plant.noise_mm:
+            x = self.am.x
+            self.sigma_m = Encoder(p, 0).sigma_m
+            self.am = ActiveModel(p.estimator, self.ts, self.sigma_m, steady=self.steady)
+            if len(x) == self.am.n:
+                self.am.x = x
+                self.am.kf.x[:, 0] = x
+
+    def reset_filter(self) -> None:
+        self.am.reset(self.am.x[0])
+
+    def step(self, u_open: float | None = None) -> tuple[StepRecord, Decision]:
+        s = self.plant.sample()
+        if self.t0 is None:
+            self.t0 = s.t_s
+        t = s.t_s - self.t0
+        y = s.position_m if s.ok and math.isfinite(s.position_m) else self.y_last
+        self.y_last = y
+        z1_prior = self.am.x_prior[0]
+        self.am.update(self.diff(y))  # (13) update
+        r = reference(t, self.params.reference)
+        dec = self.law.decide(r, self.model, self.am.z, self.am.f, stop=self.stop or not s.ok,
+                              u_open=u_open)  # fmt: skip
+        self.plant.command(dec.u)
+        self.am.predict(dec.v)  # (13) predict with the input the model expects under u
+        T_model, xi_model, d_model = self.model.T, self.model.xi, self.model.state.d
+        self.model.advance(dec.u, self.ts)
+        f = self.am.f
+        sat = dec.command.saturated if dec.command is not None else False
+        rec = StepRecord(
+            t, r[0], y, dec.u, self.am.z[0], z1_prior, *f, d_model, T_model, xi_model,
+            dec.compensated, sat, dec.cutoff, dec.fault, s.ok,
+        )  # fmt: skip
+        return rec, dec

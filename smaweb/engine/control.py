@@ -1,0 +1,113 @@
+"""Controllers: SFC (14)-(15) on the reference model, AM-SFC (16)-(17) on the active model.
+
+Temperature is not measured: both laws take x1 from the *reference model*, the nominal model
+(19) driven by the applied current. SFC also takes d, d', d'' from it, so it never sees the
+encoder: its error is the model error. AM-SFC takes them from the Kalman filter and cancels the
+estimated f3: with (11) ``z3' = v + f3``, the applied virtual input is ``v - f3_hat`` (slip 4 of
+PAPER-NOTES: (17)'s sign depends on the convention of (10); this one cancels the error).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from . import linearize, plant, sma
+from .params import Controller as ControllerParams
+from .sma import Wire
+
+
+class ReferenceModel:
+    """The controller's nominal model, integrated with the applied u, one period at a time."""
+
+    def __init__(self, wire: Wire, n_sub: int):
+        self.wire, self.n_sub = wire, n_sub
+        self.state = plant.rest_state(wire)
+
+    def advance(self, u: float, dt: float) -> None:
+        self.state = plant.advance(self.state, u, dt, self.wire, self.n_sub)
+
+    @property
+    def T(self) -> float:
+        return self.wire.T_amb + self.state.x1
+
+    @property
+    def xi(self) -> float:
+        return plant.xi_at(self.state, self.wire)
+
+    @property
+    def a3(self) -> float:
+        s = self.state
+        return sma.acceleration(s.d, s.v, self.xi, self.wire)
+
+
+class Decision(NamedTuple):
+    u: float  # applied, A^2
+    v: float  # z3' the active model expects under u (the filter's input), m/s^3
+    command: linearize.Command | None  # None when u was forced (STOP, cut-off, fault, open loop)
+    compensated: bool  # AM-SFC (True) or SFC
+    cutoff: bool  # model temperature at or above the cut-off: u = 0
+    fault: bool  # a NaN or inf was caught: u = 0
+
+
+def feedback(z, r, k: ControllerParams, feedforward: bool) -> float:
+    """(14)/(16): v = -K e, e = (z1 - r, z2 - r', z3 - r''); optionally + r''' (slip 5)."""
+    v = -(k.k1 * (z[0] - r[0]) + k.k2 * (z[1] - r[1]) + k.k3 * (z[2] - r[2]))
+    return v + r[3] if feedforward else v
+
+
+class ControlLaw:
+    """SFC or AM-SFC with bumpless switching, the current cap, the cut-off and the NaN guard."""
+
+    def __init__(self, p: ControllerParams, ts: float, *, f3_gain: float = 1.0):
+        self.p, self.ts = p, ts
+        self.f3_gain = f3_gain  # 1 cancels f3; tests set 0 or -1 to show the sign matters
+        self.reset()
+
+    def reset(self) -> None:
+        self.u_last = 0.0
+        self.mode: bool | None = None
+        self.offset = 0.0  # bumpless transfer: decays from the jump at a switch to zero
+        self.fault = False
+
+    def retune(self, p: ControllerParams) -> None:
+        self.p = p
+
+    def law(self, r, model: ReferenceModel, z, f3: float, compensated: bool):
+        """The unguarded command of (15) or (17)."""
+        p, w, s = self.p, model.wire, model.state
+        if compensated:  # (16)-(17) on the active model's states
+            d, dd, z3 = z
+            v = feedback(z, r, p, p.feedforward) - self.f3_gain * f3
+        else:  # (14)-(15) on the reference model's states
+            d, dd, z3 = s.d, s.v, model.a3
+            v = feedback((d, dd, z3), r, p, p.feedforward)
+        return linearize.command(v, s.x1, d, dd, z3, s.branch, w, p.u_max, p.gamma_min)
+
+    def decide(self, r, model: ReferenceModel, z, f, *, stop: bool = False, u_open=None):
+        """The command to apply this period; ``u_open`` bypasses the law (open loop)."""
+        p = self.p
+        compensated = p.compensation
+        cmd = None
+        if u_open is not None:
+            u = u_open
+        else:
+            cmd = self.law(r, model, z, f[2], compensated)
+            if self.mode is not None and compensated != self.mode:
+                self.offset = self.u_last - cmd.u  # no jump at the switch
+            self.offset *= math.exp(-self.ts / p.bumpless_s) if p.bumpless_s > 0 else 0.0
+            u = cmd.u + self.offset
+            self.mode = compensated
+        cutoff = model.T >= p.cutoff_c
+        values = (u, model.state.x1, *z, *f)
+        if not all(math.isfinite(x) for x in values):
+            self.fault = True
+        if self.fault or stop or cutoff:
+            u = 0.0
+        u = min(max(u, 0.0), p.u_max)  # the current cap holds in every mode
+        self.u_last = u
+        s = model.state
+        v = linearize.model_input(u, s.x1, z[0], z[1], z[2], s.branch, model.wire)
+        if not math.isfinite(v):
+            self.fault, u, v = True, 0.0, 0.0
+        return Decision(u, v, cmd, compensated, cutoff, self.fault)

@@ -1,0 +1,315 @@
+"""Parameters: frozen dataclasses, one per section, validated once at the edge.
+
+Every key is ``section.name``; its unit, allowed range and meaning live in the field's metadata,
+so ``smaweb params`` and the error messages are generated from one place. Sources of the default
+values are in ``docs/parameters.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+G = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
+
+
+class ParamError(ValueError):
+    """A configuration value that is refused; the message names the key, the value and the range."""
+
+
+def key(default, unit: str, lo=None, hi=None, doc: str = "", *, lo_open=False, choices=None):
+    """A parameter field with its unit, its allowed range [lo, hi] (or (lo, hi]) and a doc line."""
+    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Nominal:
+    """The controller's nominal model: the paper's identified values (Sec. IV-A) and the wire."""
+
+    as_c: float = key(84.864, "degC", -50, 300, "austenite start temperature As (identified)")
+    af_c: float = key(144.02, "degC", -50, 300, "austenite finish temperature Af (identified)")
+    ms_c: float = key(59.692, "degC", -50, 300, "martensite start temperature Ms (identified)")
+    mf_c: float = key(41.891, "degC", -50, 300, "martensite finish temperature Mf (identified)")
+    hc_w_m2k: float = key(19.815, "W/(m^2 K)", 0, 1e4, "convection coefficient hc", lo_open=True)
+    cp_j_kgk: float = key(102.9, "J/(kg K)", 0, 1e5, "specific heat cp (identified)", lo_open=True)
+    c_ns_m: float = key(100.02, "N s/m", 0, 1e5, "damping c (identified)", lo_open=True)
+    inertia_kg: float = key(0.5, "kg", 0, 100, "inertia I = J/r^2 + M_L (identified)", lo_open=True)
+    load_kg: float = key(0.5, "kg", 0, 100, "load M_L the model assumes", lo_open=True)
+    ambient_c: float = key(25.0, "degC", -40, 80, "ambient temperature the model assumes")
+    wire_diameter_m: float = key(0.25e-3, "m", 0, 0.01, "wire diameter", lo_open=True)
+    wire_length_m: float = key(0.34, "m", 0, 10, "wire length in martensite l_wire", lo_open=True)
+    density_kg_m3: float = key(6450.0, "kg/m^3", 0, 1e5, "NiTi density", lo_open=True)
+    resistance_ohm_m: float = key(18.5, "ohm/m", 0, 1e4, "resistance per length R", lo_open=True)
+    strain_max: float = key(
+        0.04, "1", 0, 0.2, "recoverable strain, Delta = strain_max l_wire", lo_open=True
+    )
+    e_austenite_pa: float = key(75e9, "Pa", 0, 1e12, "austenite Young's modulus E_A", lo_open=True)
+    e_martensite_pa: float = key(
+        0.45e9, "Pa", 0, 1e12, "effective martensite modulus E_M (detwinning)", lo_open=True
+    )
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The simulated plant: the nominal wire plus physically motivated mismatch and the sensor."""
+
+    load_kg: float = key(0.5, "kg", 0, 2.0, "hanging load M_L", lo_open=True)
+    ambient_c: float = key(25.0, "degC", -40, 80, "true ambient temperature")
+    stress_shift: bool = key(True, "bool", doc="stress-dependent transformation temperatures")
+    clausius_mpa_per_c: float = key(
+        7.0, "MPa/degC", 0, 100, "Clausius-Clapeyron slope d(sigma)/dT", lo_open=True
+    )
+    stress_ref_mpa: float = key(
+        100.0, "MPa", 0, 1000, "stress at which the nominal temperatures hold (0.5 kg)"
+    )
+    phase_resistance: bool = key(True, "bool", doc="resistance depends on the phase")
+    resistance_ratio_am: float = key(1.08, "1", 0.5, 2.0, "austenite over martensite resistivity")
+    hot_convection: bool = key(True, "bool", doc="convection grows with the temperature rise")
+    convection_exponent: float = key(0.148, "1", 0, 1, "h ~ (T - T_amb)^n, natural convection")
+    convection_ref_k: float = key(60.0, "K", 0, 500, "rise at which h equals hc", lo_open=True)
+    latent_heat: bool = key(True, "bool", doc="latent heat of the transformation")
+    latent_heat_k: float = key(24.0, "K", 0, 200, "latent heat over specific heat, L / cp")
+    quantise: bool = key(True, "bool", doc="absolute encoder quantisation")
+    encoder_bits: int = key(12, "bit", 4, 24, "absolute encoder resolution per turn")
+    pulley_radius_m: float = key(0.01, "m", 0, 1, "encoder pulley radius", lo_open=True)
+    noise: bool = key(True, "bool", doc="additive position noise")
+    noise_mm: float = key(0.005, "mm", 0, 10, "position noise standard deviation")
+    substeps: int = key(5, "1", 1, 1000, "integration sub-steps per sample")
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """The extended-state Kalman filter (12)-(13)."""
+
+    measurement: str = key(
+        "full",
+        "",
+        choices=("full", "position"),
+        doc="Y = (x2, x3, x3') by differences, or the position alone",
+    )
+    steady_state: bool = key(False, "bool", doc="constant gain from the DARE instead of filterpy")
+    q_z: float = key(1e-7, "SI/step", 0, 1e3, "process noise std on z3 per step", lo_open=True)
+    q_f1: float = key(1e-6, "m/s/step", 0, 1e3, "random-walk std of f1 per step")
+    q_f2: float = key(1e-5, "m/s^2/step", 0, 1e3, "random-walk std of f2 per step")
+    q_f3: float = key(2e-3, "m/s^3/step", 0, 1e3, "random-walk std of f3 per step", lo_open=True)
+    q_scale: float = key(1.0, "1", 1e-6, 1e6, "multiplies Q")
+    r_scale: float = key(1.0, "1", 1e-6, 1e6, "multiplies R")
+
+
+@dataclass(frozen=True)
+class Controller:
+    """SFC (14)-(15) and AM-SFC (16)-(17), saturation and safety."""
+
+    k1: float = key(8000.0, "1/s^3", 0, 1e9, "state-feedback gain on position", lo_open=True)
+    k2: float = key(500.0, "1/s^2", 0, 1e9, "state-feedback gain on velocity", lo_open=True)
+    k3: float = key(160.0, "1/s", 0, 1e9, "state-feedback gain on acceleration", lo_open=True)
+    u_max: float = key(0.16, "A^2", 0, 4.0, "current cap as u = i^2 (0.4 A)", lo_open=True)
+    compensation: bool = key(True, "bool", doc="AM-SFC (on) or plain SFC (off)")
+    feedforward: bool = key(False, "bool", doc="add the reference's third derivative to v")
+    gamma_min: float = key(20.0, "m/(s^3 A^2)", 0, 1e6, "floor on gamma", lo_open=True)
+    cutoff_c: float = key(150.0, "degC", 0, 400, "model-temperature cut-off (u = 0 above)")
+    bumpless_s: float = key(0.3, "s", 0, 10, "time constant of the switch-over transfer")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference trajectory (22) and its alternatives."""
+
+    waveform: str = key("sine", "", choices=("sine", "square", "triangle"), doc="shape")
+    frequency_hz: float = key(0.05, "Hz", 0, 10, "reference frequency f", lo_open=True)
+    amplitude_mm: float = key(4.0, "mm", 0, 50, "amplitude")
+    offset_mm: float = key(6.0, "mm", -50, 50, "offset (mean)")
+
+
+@dataclass(frozen=True)
+class Loop:
+    """Sampling and scheduling."""
+
+    ts_s: float = key(0.005, "s", 0, 1.0, "sample time Ts", lo_open=True)
+    speed: float = key(1.0, "x real time", 0.25, 10, "simulation speed in the live loop")
+    seed: int = key(0, "1", 0, 2**31 - 1, "random seed of the sensor noise")
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    """Table 1: the open-loop sine current."""
+
+    current_min_a: float = key(0.16, "A", 0, 2, "lowest current of the sine")
+    current_max_a: float = key(0.26, "A", 0, 2, "highest current of the sine", lo_open=True)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Length of the batch experiments."""
+
+    periods: int = key(3, "1", 1, 100, "reference periods measured after the warm-up period")
+
+
+@dataclass(frozen=True)
+class Params:
+    nominal: Nominal = field(default_factory=Nominal)
+    plant: Plant = field(default_factory=Plant)
+    estimator: Estimator = field(default_factory=Estimator)
+    controller: Controller = field(default_factory=Controller)
+    reference: Reference = field(default_factory=Reference)
+    loop: Loop = field(default_factory=Loop)
+    openloop: OpenLoop = field(default_factory=OpenLoop)
+    experiment: Experiment = field(default_factory=Experiment)
+
+
+SECTIONS = {f.name: f.type for f in dataclasses.fields(Params)}
+
+
+def _section_fields(section: str) -> dict[str, dataclasses.Field]:
+    cls = type(getattr(Params(), section))
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def describe_range(f: dataclasses.Field) -> str:
+    m = f.metadata
+    if m["choices"]:
+        return "one of " + ", ".join(repr(c) for c in m["choices"])
+    if isinstance(f.default, bool):
+        return "true or false"
+    lo = "-inf" if m["lo"] is None else f"{m['lo']:g}"
+    hi = "inf" if m["hi"] is None else f"{m['hi']:g}"
+    return f"{'(' if m['lo_open'] else '['}{lo}, {hi}]"
+
+
+def _coerce(name: str, f: dataclasses.Field, value: Any) -> Any:
+    """Check one value against its field: type, then range or choices."""
+    default, m = f.default, f.metadata
+    allowed = describe_range(f)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ParamError(f"{name} = {value!r}: wrong type, expected {allowed}")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str) or value not in m["choices"]:
+            raise ParamError(f"{name} = {value!r}: not allowed, expected {allowed}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamError(f"{name} = {value!r}: wrong type, expected an integer in {allowed}")
+    elif isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParamError(f"{name} = {value!r}: wrong type, expected a number in {allowed}")
+    if not math.isfinite(value):
+        raise ParamError(f"{name} = {value!r}: not finite, allowed {allowed}")
+    lo, hi = m["lo"], m["hi"]
+    below = lo is not None and (value <= lo if m["lo_open"] else value < lo)
+    if below or (hi is not None and value > hi):
+        raise ParamError(
+            f"{name} = {value!r}: out of range, allowed {allowed} {f.metadata['unit']}"
+        )
+    return type(default)(value)
+
+
+def _parse_text(text: str) -> Any:
+    """A --set value as TOML would read it (true, 3, 0.5, "full"); bare words stay strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _check_consistency(p: Params) -> None:
+    """Rules that involve more than one key."""
+    for sec in ("nominal",):
+        n = getattr(p, sec)
+        if not n.mf_c < n.ms_c:
+            raise ParamError(f"{sec}.mf_c = {n.mf_c!r} must be below {sec}.ms_c = {n.ms_c!r}")
+        if not n.as_c < n.af_c:
+            raise ParamError(f"{sec}.as_c = {n.as_c!r} must be below {sec}.af_c = {n.af_c!r}")
+        if not n.e_martensite_pa < n.e_austenite_pa:
+            raise ParamError(
+                f"{sec}.e_martensite_pa = {n.e_martensite_pa!r} must be below "
+                f"{sec}.e_austenite_pa = {n.e_austenite_pa!r}"
+            )
+    c = p.controller
+    if not c.k2 * c.k3 > c.k1:
+        raise ParamError(
+            f"controller.k1 = {c.k1!r}, k2 = {c.k2!r}, k3 = {c.k3!r}: "
+            "s^3 + k3 s^2 + k2 s + k1 is not Hurwitz (needs k2 k3 > k1 and all positive)"
+        )
+    o = p.openloop
+    if not o.current_min_a < o.current_max_a:
+        raise ParamError(
+            f"openloop.current_min_a = {o.current_min_a!r} must be below "
+            f"openloop.current_max_a = {o.current_max_a!r}"
+        )
+    if o.current_max_a**2 > c.u_max:
+        raise ParamError(
+            f"openloop.current_max_a = {o.current_max_a!r}: above the current cap "
+            f"sqrt(controller.u_max) = {math.sqrt(c.u_max):.4g} A"
+        )
+
+
+def with_values(p: Params, values: dict[str, Any]) -> Params:
+    """A copy of ``p`` with ``{"section.key": value}`` applied and validated."""
+    changes: dict[str, dict[str, Any]] = {}
+    for name, value in values.items():
+        section, _, k = name.partition(".")
+        if section not in SECTIONS:
+            raise ParamError(
+                f"{name}: unknown section {section!r}; sections: {', '.join(SECTIONS)}"
+            )
+        fields = _section_fields(section)
+        if k not in fields:
+            raise ParamError(f"{name}: unknown key; {section} has {', '.join(fields)}")
+        changes.setdefault(section, {})[k] = _coerce(name, fields[k], value)
+    out = dataclasses.replace(
+        p, **{s: dataclasses.replace(getattr(p, s), **kv) for s, kv in changes.items()}
+    )
+    _check_consistency(out)
+    return out
+
+
+def load(config: str | Path | None = None, sets: list[str] | tuple[str, ...] = ()) -> Params:
+    """Defaults, then the TOML file ``config``, then ``--set section.key=value`` overrides."""
+    values: dict[str, Any] = {}
+    if config is not None:
+        try:
+            data = tomllib.loads(Path(config).read_text())
+        except FileNotFoundError:
+            raise ParamError(f"--config {config}: no such file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ParamError(f"--config {config}: not valid TOML ({e})") from None
+        for section, table in data.items():
+            if not isinstance(table, dict):
+                raise ParamError(f"{section} = {table!r}: expected a [{section}] table")
+            for k, v in table.items():
+                values[f"{section}.{k}"] = v
+    for item in sets:
+        name, eq, text = item.partition("=")
+        if not eq:
+            raise ParamError(f"--set {item!r}: expected section.key=value")
+        values[name.strip()] = _parse_text(text.strip())
+    return with_values(Params(), values)
+
+
+def to_dict(p: Params) -> dict[str, dict[str, Any]]:
+    return dataclasses.asdict(p)
+
+
+def table(p: Params | None = None) -> list[tuple[str, Any, str, str, str]]:
+    """Rows (key, value, unit, allowed range, meaning) for every parameter."""
+    p = p or Params()
+    rows = []
+    for section in SECTIONS:
+        obj = getattr(p, section)
+        for name, f in _section_fields(section).items():
+            rows.append(
+                (
+                    f"{section}.{name}",
+                    getattr(obj, name),
+                    f.metadata["unit"],
+                    describe_range(f),
+                    f.metadata["doc"],
+                )
+            )
+    return rows
