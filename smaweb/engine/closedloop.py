@@ -40,8 +40,9 @@ class StepRecord(NamedTuple):
 class ClosedLoop:
     """The estimator and the controller around a plant (simulated or the rig)."""
 
-    def __init__(self, p: Params, plant: PlantInterface, *, steady: bool | None = None,
-                 f3_gain: float = 1.0):  # fmt: skip
+    def __init__(
+        self, p: Params, plant: PlantInterface, *, steady: bool | None = None, f3_gain: float = 1.0
+    ):
         self.params, self.plant, self.steady = p, plant, steady
         self.ts = p.loop.ts_s
         self.law = ControlLaw(p.controller, self.ts, f3_gain=f3_gain)
@@ -76,8 +77,7 @@ class ClosedLoop:
             self.sigma_m = Encoder(p, 0).sigma_m
             self.am = ActiveModel(p.estimator, self.ts, self.sigma_m, steady=self.steady)
             if len(x) == self.am.n:
-                self.am.x = x
-                self.am.kf.x[:, 0] = x
+                self.am.set_state(x)
 
     def reset_filter(self) -> None:
         self.am.reset(self.am.x[0])
@@ -92,8 +92,9 @@ class ClosedLoop:
         z1_prior = self.am.x_prior[0]
         self.am.update(self.diff(y))  # (13) update
         r = reference(t, self.params.reference)
-        dec = self.law.decide(r, self.model, self.am.z, self.am.f, stop=self.stop or not s.ok,
-                              u_open=u_open)  # fmt: skip
+        dec = self.law.decide(
+            r, self.model, self.am.z, self.am.f, stop=self.stop or not s.ok, u_open=u_open
+        )
         self.plant.command(dec.u)
         self.am.predict(dec.v)  # (13) predict with the input the model expects under u
         T_model, xi_model, d_model = self.model.T, self.model.xi, self.model.state.d
@@ -101,7 +102,20 @@ class ClosedLoop:
         f = self.am.f
         sat = dec.command.saturated if dec.command is not None else False
         rec = StepRecord(
-            t, r[0], y, dec.u, self.am.z[0], z1_prior, *f, d_model, T_model, xi_model,
-            dec.compensated, sat, dec.cutoff, dec.fault, s.ok,
-        )  # fmt: skip
+            t,
+            r[0],
+            y,
+            dec.u,
+            self.am.z[0],
+            z1_prior,
+            *f,
+            d_model,
+            T_model,
+            xi_model,
+            dec.compensated,
+            sat,
+            dec.cutoff,
+            dec.fault,
+            s.ok,
+        )
         return rec, dec

@@ -75,14 +75,15 @@ class ControlLaw:
 
     def law(self, r, model: ReferenceModel, z, f3: float, compensated: bool):
         """The unguarded command of (15) or (17)."""
-        p, w, s = self.p, model.wire, model.state
+        p, s = self.p, model.state
         if compensated:  # (16)-(17) on the active model's states
-            d, dd, z3 = z
             v = feedback(z, r, p, p.feedforward) - self.f3_gain * f3
+            x = (s.x1, *z)
         else:  # (14)-(15) on the reference model's states
-            d, dd, z3 = s.d, s.v, model.a3
-            v = feedback((d, dd, z3), r, p, p.feedforward)
-        return linearize.command(v, s.x1, d, dd, z3, s.branch, w, p.u_max, p.gamma_min)
+            x = (s.x1, s.d, s.v, model.a3)
+            v = feedback(x[1:], r, p, p.feedforward)
+        from_position = compensated and p.phase_from == "position"
+        return linearize.command(v, x, s.branch, model.wire, p.u_max, p.gamma_min, from_position)
 
     def decide(self, r, model: ReferenceModel, z, f, *, stop: bool = False, u_open=None):
         """The command to apply this period; ``u_open`` bypasses the law (open loop)."""
@@ -107,7 +108,7 @@ class ControlLaw:
         u = min(max(u, 0.0), p.u_max)  # the current cap holds in every mode
         self.u_last = u
         s = model.state
-        v = linearize.model_input(u, s.x1, z[0], z[1], z[2], s.branch, model.wire)
+        v = linearize.model_input(u, (s.x1, *z), s.branch, model.wire, p.phase_from == "position")
         if not math.isfinite(v):
             self.fault, u, v = True, 0.0, 0.0
         return Decision(u, v, cmd, compensated, cutoff, self.fault)

@@ -102,40 +102,41 @@ class ActiveModel:
         self.kf.F, self.kf.H, self.kf.Q, self.kf.R = self.A, self.C, self.Q, self.R
         self.kf.B = self.B.reshape(-1, 1)
         self.K_ss, self.P_ss = steady_gain(self.A, self.C, self.Q, self.R)
-        self._rows = [tuple(r) for r in self.A.tolist()]
-        self._b = tuple(self.B.tolist())
-        self._k = [tuple(r) for r in self.K_ss.tolist()]
         self.reset()
 
     def reset(self, z1: float = 0.0) -> None:
         """Start at rest at position z1 with no model error; P from the DARE."""
-        self.x = [z1] + [0.0] * (self.n - 1)
-        self.kf.x = np.array(self.x, dtype=float).reshape(-1, 1)
+        x = np.zeros(self.n)
+        x[0] = z1
+        self.set_state(x)
         self.kf.P = self.P_ss.copy() * 10.0
         self.x_prior = list(self.x)
 
+    def set_state(self, x) -> None:
+        """Overwrite the estimate (a retune that rebuilt the filter keeps its state)."""
+        self._x = np.array(x, dtype=float)
+        self.kf.x = self._x.reshape(-1, 1).copy()
+        self.x = self._x.tolist()
+
     def update(self, Y) -> None:
         """(13): Z_k|k = Z_k|k-1 + K (Y - C Z_k|k-1)."""
-        y = Y if self.full else Y[:1]
+        y = np.asarray(Y if self.full else Y[:1], dtype=float)
         if self.steady:
-            x = self.x
-            innov = [y[0] - x[0]] if not self.full else [y[0] - x[0], y[1] - x[1], y[2] - x[2]]
-            self.x = [xi + sum(k * e for k, e in zip(kr, innov, strict=True))
-                      for xi, kr in zip(x, self._k, strict=True)]  # fmt: skip
+            self._x += self.K_ss @ (y - self._x[: y.size])  # C = [I 0]: C Z is the head of Z
+            self.x = self._x.tolist()
         else:
-            self.kf.update(np.asarray(y, dtype=float).reshape(-1, 1))
+            self.kf.update(y.reshape(-1, 1))
             self.x = self.kf.x[:, 0].tolist()
 
     def predict(self, v: float) -> None:
         """(13): Z_k+1|k = A Z_k|k + B v,  P_k+1|k = A P A^T + Q."""
         if self.steady:
-            x = self.x
-            self.x = [sum(a * xj for a, xj in zip(row, x, strict=True)) + b * v
-                      for row, b in zip(self._rows, self._b, strict=True)]  # fmt: skip
+            self._x = self.A @ self._x + self.B * v
+            self.x = self._x.tolist()
         else:
             self.kf.predict(u=np.array([[v]]))
             self.x = self.kf.x[:, 0].tolist()
-        self.x_prior = list(self.x)
+        self.x_prior = self.x
 
     @property
     def z(self) -> tuple[float, float, float]:

@@ -9,6 +9,12 @@ With ``c(x) = x2`` the Lie derivatives of (8) are
 where ``z3`` is the acceleration: the model's a3 for the reference model, the filter's estimate
 for the active model (using a3(d, d') of estimated states there closes a (c/I)^2 = 4e4 1/s^2
 loop on the velocity that diverged in trials, see PAPER-NOTES). alpha = -L_a^3 c / gamma.
+
+The state a law evaluates this at is ``x = (x1, d, d', z3)``: x1 always from the reference model
+(temperature is not measured). The phase xi comes either from x1 on the model's branch
+(``phase_from = "temperature"``) or from the position: the xi whose stiffness holds (1) at
+(d, d', z3) (``"position"``). For the reference model's own state both give the same xi; for
+the active model the second follows the wire where it really is (see docs/design.md).
 """
 
 from __future__ import annotations
@@ -27,55 +33,59 @@ class Linearisation(NamedTuple):
 class Command(NamedTuple):
     u: float  # the current squared to apply, A^2, in [0, u_max]
     heating: bool  # the branch of (3) the command was computed on
-    v: float  # z3' the model expects under u: L_a^3 c + gamma u, m/s^3
     gamma: float  # gamma after the floor
     saturated: bool  # u was clipped to 0 or u_max
     floored: bool  # gamma was raised to gamma_min
     held: bool  # neither branch was consistent: temperature held
 
 
-def linearise(x1: float, d: float, dd: float, z3: float, dxi: float, xi: float, w: Wire):
-    """gamma and L_a^3 c of (9) at x = (x1, d, d'), acceleration z3, slope dxi = dxi/dT."""
+def phase(x, b: Branch, w: Wire, from_position: bool) -> tuple[float, float]:
+    """(xi, dxi/dT) on branch b at x = (x1, d, d', z3)."""
+    x1, d, dd, z3 = x
+    if from_position:
+        xi = sma.xi_holding(d, dd, z3, w)
+        return xi, sma.dxi_dT_at(xi, b, w)
+    T = w.T_amb + x1
+    return sma.xi_of(T, b, w), sma.dxi_dT(T, b, w)
+
+
+def linearise(x, b: Branch, w: Wire, from_position: bool) -> Linearisation:
+    """gamma and L_a^3 c of (9) at x = (x1, d, d', z3) on branch b."""
+    x1, d, dd, z3 = x
+    xi, dxi = phase(x, b, w, from_position)
     dadx1 = (w.delta - d) * (w.kM_I - w.kA_I) * dxi  # d a3 / d x1
     La3c = dadx1 * w.A1 * x1 - sma.k_I(xi, w) * dd - w.c_I * z3
     return Linearisation(La3c, dadx1 * w.B1)
 
 
-def candidate(v: float, x1, d, dd, z3, b: Branch, heating: bool, w: Wire, u_max, gamma_min):
-    """The command on one branch of (3), as if switched to it at the present temperature."""
-    T = w.T_amb + x1
-    bb = sma.switched(b, heating, T, w)
-    xi = sma.xi_of(T, bb, w)
-    lin = linearise(x1, d, dd, z3, sma.dxi_dT(T, bb, w), xi, w)
-    gamma = max(lin.gamma, gamma_min)
-    u_raw = (v - lin.La3c) / gamma  # (15): u = alpha + v / gamma
-    u = min(max(u_raw, 0.0), u_max)
-    return u, u != u_raw, gamma != lin.gamma, lin
+def command(
+    v: float, x, b: Branch, w: Wire, u_max: float, gamma_min: float, from_position: bool = False
+) -> Command:
+    """u for the virtual input v (15), with the branch choice of PAPER-NOTES.
 
-
-def command(v: float, x1, d, dd, z3, b: Branch, w: Wire, u_max: float, gamma_min: float):
-    """u for the virtual input v, with the branch choice of PAPER-NOTES.
-
-    Compute u on the heating and on the cooling branch; keep the one whose T' = A1 x1 + B1 u
-    has that branch's sign (the present branch first); if neither does, hold the temperature.
+    Compute u on the heating and on the cooling branch (each as if switched to it at the present
+    temperature); keep the one whose T' = A1 x1 + B1 u has that branch's sign (the present
+    branch first); if neither does, hold the temperature.
     """
-    rate0 = w.A1 * x1
-    order = (b.heating, not b.heating)
-    for heating in order:
-        u, sat, floor, lin = candidate(v, x1, d, dd, z3, b, heating, w, u_max, gamma_min)
+    rate0 = w.A1 * x[0]
+    T = w.T_amb + x[0]
+    for heating in (b.heating, not b.heating):
+        lin = linearise(x, sma.switched(b, heating, T, w), w, from_position)
+        gamma = max(lin.gamma, gamma_min)
+        u_raw = (v - lin.La3c) / gamma  # (15): u = alpha + v / gamma
+        u = min(max(u_raw, 0.0), u_max)
         rate = rate0 + w.B1 * u
         if (rate > 0.0) if heating else (rate < 0.0):
-            return Command(u, heating, lin.La3c + lin.gamma * u, max(lin.gamma, gamma_min),
-                           sat, floor, False)  # fmt: skip
+            return Command(u, heating, gamma, u != u_raw, gamma != lin.gamma, False)
+    lin = linearise(x, b, w, from_position)
     u_hold = min(max(-rate0 / w.B1, 0.0), u_max)
-    lin = linearise(x1, d, dd, z3, sma.dxi_dT(w.T_amb + x1, b, w), sma.xi_of(w.T_amb + x1, b, w), w)
-    return Command(u_hold, b.heating, lin.La3c + lin.gamma * u_hold, max(lin.gamma, gamma_min),
-                   False, lin.gamma < gamma_min, True)  # fmt: skip
+    return Command(u_hold, b.heating, max(lin.gamma, gamma_min), False, lin.gamma < gamma_min, True)
 
 
-def model_input(u: float, x1, d, dd, z3, b: Branch, w: Wire) -> float:
+def model_input(u: float, x, b: Branch, w: Wire, from_position: bool = False) -> float:
     """z3' = L_a^3 c + gamma u that the model expects under an applied u (the filter's input)."""
-    T = w.T_amb + x1
-    bb = sma.switched(b, w.A1 * x1 + w.B1 * u > 0.0, T, w) if u != -w.A1 * x1 / w.B1 else b
-    lin = linearise(x1, d, dd, z3, sma.dxi_dT(T, bb, w), sma.xi_of(T, bb, w), w)
+    rate = w.A1 * x[0] + w.B1 * u
+    if rate != 0.0:
+        b = sma.switched(b, rate > 0.0, w.T_amb + x[0], w)
+    lin = linearise(x, b, w, from_position)
     return lin.La3c + lin.gamma * u

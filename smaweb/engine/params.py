@@ -79,7 +79,7 @@ class Plant:
     pulley_radius_m: float = key(0.01, "m", 0, 1, "encoder pulley radius", lo_open=True)
     noise: bool = key(True, "bool", doc="additive position noise")
     noise_mm: float = key(0.005, "mm", 0, 10, "position noise standard deviation")
-    substeps: int = key(5, "1", 1, 1000, "integration sub-steps per sample")
+    substeps: int = key(2, "1", 1, 1000, "integration sub-steps per sample")
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,12 @@ class Controller:
     u_max: float = key(0.16, "A^2", 0, 4.0, "current cap as u = i^2 (0.4 A)", lo_open=True)
     compensation: bool = key(True, "bool", doc="AM-SFC (on) or plain SFC (off)")
     feedforward: bool = key(False, "bool", doc="add the reference's third derivative to v")
+    phase_from: str = key(
+        "position",
+        "",
+        choices=("position", "temperature"),
+        doc="AM-SFC's xi: from the estimated position or the model temperature",
+    )
     gamma_min: float = key(20.0, "m/(s^3 A^2)", 0, 1e6, "floor on gamma", lo_open=True)
     cutoff_c: float = key(150.0, "degC", 0, 400, "model-temperature cut-off (u = 0 above)")
     bumpless_s: float = key(0.3, "s", 0, 10, "time constant of the switch-over transfer")
@@ -139,7 +145,7 @@ class Loop:
 class OpenLoop:
     """Table 1: the open-loop sine current."""
 
-    current_min_a: float = key(0.16, "A", 0, 2, "lowest current of the sine")
+    current_min_a: float = key(0.12, "A", 0, 2, "lowest current of the sine")
     current_max_a: float = key(0.26, "A", 0, 2, "highest current of the sine", lo_open=True)
 
 
@@ -148,6 +154,28 @@ class Experiment:
     """Length of the batch experiments."""
 
     periods: int = key(3, "1", 1, 100, "reference periods measured after the warm-up period")
+
+
+@dataclass(frozen=True)
+class Excite:
+    """The identification input of Fig. 4 (Sec. IV-A): a 1/800 Hz triangle current for the
+    static parameters, then sines at 1/100, 1/50, 1/20 and 1/10 Hz for the dynamic ones.
+    A duration of 0 leaves a band out."""
+
+    triangle_period_s: float = key(800.0, "s", 0, 1e5, "triangle period (1/800 Hz)", lo_open=True)
+    triangle_periods: int = key(1, "1", 1, 100, "triangle periods played")
+    triangle_min_a: float = key(0.0, "A", 0, 2, "lowest current of the triangle")
+    triangle_max_a: float = key(0.32, "A", 0, 2, "highest current (model T about 146 degC)")
+    sine_min_a: float = key(0.10, "A", 0, 2, "lowest current of the sines (cools below Mf)")
+    sine_max_a: float = key(0.30, "A", 0, 2, "highest current of the sines", lo_open=True)
+    sine1_hz: float = key(0.01, "Hz", 0, 10, "first sine frequency (1/100 Hz)", lo_open=True)
+    sine1_s: float = key(200.0, "s", 0, 1e5, "duration of the first sine")
+    sine2_hz: float = key(0.02, "Hz", 0, 10, "second sine frequency (1/50 Hz)", lo_open=True)
+    sine2_s: float = key(200.0, "s", 0, 1e5, "duration of the second sine")
+    sine3_hz: float = key(0.05, "Hz", 0, 10, "third sine frequency (1/20 Hz)", lo_open=True)
+    sine3_s: float = key(100.0, "s", 0, 1e5, "duration of the third sine")
+    sine4_hz: float = key(0.1, "Hz", 0, 10, "fourth sine frequency (1/10 Hz)", lo_open=True)
+    sine4_s: float = key(100.0, "s", 0, 1e5, "duration of the fourth sine")
 
 
 @dataclass(frozen=True)
@@ -160,6 +188,7 @@ class Params:
     loop: Loop = field(default_factory=Loop)
     openloop: OpenLoop = field(default_factory=OpenLoop)
     experiment: Experiment = field(default_factory=Experiment)
+    excite: Excite = field(default_factory=Excite)
 
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(Params)}

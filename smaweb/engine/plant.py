@@ -55,7 +55,8 @@ def spring_step(y0: float, v0: float, k: float, c: float, h: float) -> tuple[flo
 
 
 def _temperature_step(x1: float, u: float, h: float, b: Branch, w: Wire) -> float:
-    """x1 after time h under (2); exact for the linear nominal law, RK4 for the plant's."""
+    """x1 after time h under (2); exact for the linear nominal law, RK4 for the plant's
+    (its time constant is about 2 s, so one RK4 step per 5 ms sample is accurate to 1e-9 K)."""
     if w.r_am == 0.0 and w.conv_n == 0.0 and w.latent_k == 0.0:
         e = math.exp(w.A1 * h)
         return x1 * e + w.B1 * u * (e - 1.0) / w.A1
@@ -72,22 +73,27 @@ def _temperature_step(x1: float, u: float, h: float, b: Branch, w: Wire) -> floa
 
 
 def advance(s: WireState, u: float, dt: float, w: Wire, n_sub: int, force_n_I: float = 0.0):
-    """The state after ``dt`` with ``u`` held; ``force_n_I`` is an extra force over I (m/s^2)."""
+    """The state after ``dt`` with ``u`` held; ``force_n_I`` is an extra force over I (m/s^2).
+
+    The temperature goes in one step; the mechanics in ``n_sub`` exact spring-damper steps, each
+    with the stiffness at its mid temperature (linear in time between the ends: the error of
+    that, h^2 T''/8, is below 1e-4 K at 5 ms).
+    """
     x1, d, v, b = s
-    T = w.T_amb + x1
-    rate = sma.heat_rate(x1, sma.xi_of(T, b, w), u, w)
+    T0 = w.T_amb + x1
+    rate = sma.heat_rate(x1, sma.xi_of(T0, b, w), u, w)
     if rate != 0.0:  # (3): the branch follows the sign of T'; a change stores the switch point
-        b = sma.switched(b, rate > 0.0, T, w)
+        b = sma.switched(b, rate > 0.0, T0, w)
+    x1_end = _temperature_step(x1, u, dt, b, w)
+    dT = x1_end - x1
     h = dt / n_sub
-    for _ in range(n_sub):
-        x1_next = _temperature_step(x1, u, h, b, w)
-        xi = sma.xi_of(w.T_amb + 0.5 * (x1 + x1_next), b, w)
+    for j in range(n_sub):
+        xi = sma.xi_of(T0 + dT * (j + 0.5) / n_sub, b, w)
         k = sma.k_I(xi, w)
         d_eq = w.delta - (w.g_I - force_n_I) / k  # (1) at rest: K (Delta - d) = M_L g - F
         y, v = spring_step(d - d_eq, v, k, w.c_I, h)
         d = d_eq + y
-        x1 = x1_next
-    return WireState(x1, d, v, b)
+    return WireState(x1_end, d, v, b)
 
 
 def xi_at(s: WireState, w: Wire) -> float:

@@ -67,11 +67,20 @@ def nominal_wire(n: Nominal) -> Wire:
     kA, kM = stiffness_pair(n)
     I = n.inertia_kg
     return Wire(
-        A1=A1, B1=B1, c_I=n.c_ns_m / I, kA_I=kA / I, kM_I=kM / I,
-        delta=n.strain_max * n.wire_length_m, g_I=n.load_kg * G / I,
-        aA=6.2 / (n.af_c - n.as_c), cA=(n.af_c + n.as_c) / 2,
-        aM=6.2 / (n.ms_c - n.mf_c), cM=(n.ms_c + n.mf_c) / 2, T_amb=n.ambient_c, I=I,
-    )  # fmt: skip
+        A1=A1,
+        B1=B1,
+        c_I=n.c_ns_m / I,
+        kA_I=kA / I,
+        kM_I=kM / I,
+        delta=n.strain_max * n.wire_length_m,
+        g_I=n.load_kg * G / I,
+        aA=6.2 / (n.af_c - n.as_c),
+        cA=(n.af_c + n.as_c) / 2,
+        aM=6.2 / (n.ms_c - n.mf_c),
+        cM=(n.ms_c + n.mf_c) / 2,
+        T_amb=n.ambient_c,
+        I=I,
+    )
 
 
 def plant_wire(n: Nominal, p: Plant) -> Wire:
@@ -83,13 +92,25 @@ def plant_wire(n: Nominal, p: Plant) -> Wire:
     stress_mpa = p.load_kg * G / wire_area(n) / STRESS_PA_PER_MPA
     shift = (stress_mpa - p.stress_ref_mpa) / p.clausius_mpa_per_c if p.stress_shift else 0.0
     return Wire(
-        A1=base.A1, B1=base.B1, c_I=n.c_ns_m / I, kA_I=kA / I, kM_I=kM / I,
-        delta=base.delta, g_I=p.load_kg * G / I, aA=base.aA, cA=base.cA, aM=base.aM, cM=base.cM,
-        T_amb=p.ambient_c, I=I, shift_c=shift,
+        A1=base.A1,
+        B1=base.B1,
+        c_I=n.c_ns_m / I,
+        kA_I=kA / I,
+        kM_I=kM / I,
+        delta=base.delta,
+        g_I=p.load_kg * G / I,
+        aA=base.aA,
+        cA=base.cA,
+        aM=base.aM,
+        cM=base.cM,
+        T_amb=p.ambient_c,
+        I=I,
+        shift_c=shift,
         r_am=p.resistance_ratio_am - 1.0 if p.phase_resistance else 0.0,
-        conv_n=p.convection_exponent if p.hot_convection else 0.0, conv_ref=p.convection_ref_k,
+        conv_n=p.convection_exponent if p.hot_convection else 0.0,
+        conv_ref=p.convection_ref_k,
         latent_k=p.latent_heat_k if p.latent_heat else 0.0,
-    )  # fmt: skip
+    )
 
 
 class Branch(NamedTuple):
@@ -126,6 +147,27 @@ def dxi_dT(T: float, b: Branch, w: Wire) -> float:
         return -b.xi_t * w.aA * s * (1.0 - s)
     s = logistic(w.aM * (Ts - w.cM))
     return -(1.0 - b.xi_t) * w.aM * s * (1.0 - s)
+
+
+def dxi_dT_at(xi: float, b: Branch, w: Wire) -> float:
+    """d xi / dT on branch ``b`` at the point where the branch has the value ``xi`` (1/K)."""
+    eps = 1e-9
+    if b.heating:  # invert xi = xi_M (1 + s_A(T) - s_A(T_t)) for s_A(T)
+        s = xi / b.xi_t - 1.0 + logistic(w.aA * (b.T_t - w.shift_c - w.cA)) if b.xi_t > 0 else eps
+        s = min(max(s, eps), 1.0 - eps)
+        return -b.xi_t * w.aA * s * (1.0 - s)
+    if b.xi_t >= 1.0:
+        return 0.0
+    s = (xi - b.xi_t) / (1.0 - b.xi_t) + logistic(w.aM * (b.T_t - w.shift_c - w.cM))
+    s = min(max(s, eps), 1.0 - eps)
+    return -(1.0 - b.xi_t) * w.aM * s * (1.0 - s)
+
+
+def xi_holding(d: float, dd: float, a: float, w: Wire) -> float:
+    """The xi whose stiffness satisfies (1) at position d, velocity dd, acceleration a:
+    K(xi) (Delta - d) = M_L g + I a + c d'."""
+    k = (w.g_I + a + w.c_I * dd) / max(w.delta - d, 1e-6)
+    return min(max((w.kA_I - k) / (w.kA_I - w.kM_I), 0.0), 1.0)
 
 
 def switched(b: Branch, heating: bool, T: float, w: Wire) -> Branch:

@@ -1,0 +1,97 @@
+"""PNG figures like the paper's Figs. 5-7 and 9 from the experiments' traces (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+MM = 1e3
+
+
+def _label(f: float) -> str:
+    return f"1/{1 / f:.0f} Hz"
+
+
+def fig_openloop(rows, traces, path: Path, estimated: bool) -> Path:
+    """Fig. 5 (model output vs measurement) or Fig. 6 (with active estimation)."""
+    fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows)), squeeze=False)
+    for ax, row, tr in zip(axes[:, 0], rows, traces, strict=True):
+        a = np.asarray(tr)
+        ax.plot(a[:, 0], a[:, 1] * MM, "b-", lw=1, label="measurement")
+        ax.plot(a[:, 0], a[:, 2] * MM, "r:", lw=1.2, label="model output")
+        if estimated:
+            ax.plot(a[:, 0], a[:, 3] * MM, "g--", lw=1, label="model + active estimation")
+        ax.set_title(f"open-loop sine current, {_label(row['frequency_hz'])}", fontsize=9)
+        ax.set_ylabel("position (mm)")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_tracking(rows, traces, path: Path, title_of) -> Path:
+    """Figs. 7 and 9: tracking under SFC and AM-SFC (top) and the error (bottom) per condition."""
+    n = len(rows)
+    fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 5), squeeze=False, sharex="col")
+    for j, (row, (sfc, am)) in enumerate(zip(rows, traces, strict=True)):
+        s, a = np.asarray(sfc), np.asarray(am)
+        top, bot = axes[0, j], axes[1, j]
+        top.plot(s[:, 0], s[:, 1] * MM, "k-.", lw=1, label="reference")
+        top.plot(s[:, 0], s[:, 2] * MM, "r:", lw=1.2, label="SFC")
+        top.plot(a[:, 0], a[:, 2] * MM, "g-", lw=1, label="AM-SFC")
+        bot.plot(s[:, 0], (s[:, 2] - s[:, 1]) * MM, "r:", lw=1.2)
+        bot.plot(a[:, 0], (a[:, 2] - a[:, 1]) * MM, "g-", lw=1)
+        top.set_title(title_of(row), fontsize=9)
+        top.set_ylim(-2, 14)
+        bot.set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("position (mm)")
+    axes[1, 0].set_ylabel("error (mm)")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_all(out: Path, result: dict, traces: dict) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    if "table1" in result:
+        rows, tr = result["table1"]["rows"], traces["table1"]
+        paths.append(fig_openloop(rows, tr, out / "fig5_model_vs_measurement.png", False))
+        paths.append(fig_openloop(rows, tr, out / "fig6_active_estimation.png", True))
+    if "table2" in result:
+        paths.append(
+            fig_tracking(
+                result["table2"]["rows"],
+                traces["table2"],
+                out / "fig7_tracking_frequencies.png",
+                lambda r: _label(r["frequency_hz"]),
+            )
+        )
+    if "table3" in result:
+        paths.append(
+            fig_tracking(
+                result["table3"]["rows"],
+                traces["table3"],
+                out / "fig9_tracking_loads.png",
+                lambda r: f"{r['load_kg']:g} kg",
+            )
+        )
+    if "track" in result:
+        paths.append(
+            fig_tracking(
+                result["track"]["rows"],
+                traces["track"],
+                out / "track.png",
+                lambda r: f"{_label(r['frequency_hz'])}, {r['load_kg']:g} kg",
+            )
+        )
+    return paths
