@@ -108,6 +108,13 @@ def parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--pty", action="store_true", help="on a pseudo-terminal (default)")
     g.add_argument("--tcp", type=int, metavar="PORT", help="on a TCP port")
+    p.add_argument("--link", metavar="PATH", help="keep a symlink PATH to the pty (stable --rig)")
+    p.add_argument("--log", metavar="PATH", help="CSV of every telemetry and command")
+    p.add_argument("--limit-a", type=float, default=0.45, metavar="A",
+                   help="the device's own current clamp (default 0.45 A)")  # fmt: skip
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:START:DURATION[:VALUE]",
+                   help="fault switch, s from the first HELLO: drop, stall, garbage, truncate, "
+                   "crc, delay, range (docs/rig-protocol.md)")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=cmd_rig_emulator)
 
