@@ -1,0 +1,318 @@
+"""The real-time engine: one thread runs ``ClosedLoop.step`` every ``loop.ts_s`` on a clock.
+
+Public API (the dashboard, ``smaweb run`` and the rig all go through it)::
+
+    eng = Engine(params, plant=None, *, simulated=None, time_fn=time.perf_counter,
+                 sleep_fn=time.sleep, capacity=None)
+    eng.start()                      # the engine thread (daemon), returns at once
+    fut = eng.submit(Command("set", {"controller.k1": 9000.0}))   # or submit("pause")
+    fut.result(timeout=1.0)          # the Params now applied; raises ParamError/EngineError
+    eng.snapshot(seconds=30.0)       # dict field -> np.ndarray copies, see telemetry.FIELDS
+    eng.status()                     # dict: steps, t_s, overruns, late_p99_s, error, ...
+    eng.stop()                       # ends the thread and commands u = 0
+    eng.run_for(10.0)                # headless: 10 s of loop time in the caller's thread
+
+``plant`` is anything with the ``PlantInterface`` (``SimulatedPlant`` by default, the serial
+rig later); ``simulated`` (default: the plant is a ``SimulatedPlant``) allows pause,
+single-step and speeds other than x1, which make no sense on real hardware.
+
+Commands (``Command(kind, value)``) queue up and are applied by the engine thread only
+between two steps, never during one:
+
+======================  ====================================================================
+``set``, {key: value}   new parameters via ``params.with_values`` (refused: ParamError)
+``estop``, bool         True latches u = 0 (STOP), False releases it
+``pause``/``resume``    simulation only: hold or go on
+``step``, n             simulation only, while paused: run n single steps (default 1)
+``speed``, x            simulation only: x0.25 .. x10 real time (same as ``loop.speed``)
+``reset``               plant, reference model, filter, controller, error and telemetry
+``reset_filter``        the Kalman filter alone
+======================  ====================================================================
+
+Timing: step k is due at the absolute time ``t0 + k Ts / speed`` (no drift). Each step records
+its scheduled time, lateness (start minus deadline) and compute time in the telemetry; a step
+that ends after the next deadline counts as an overrun and the deadlines it missed are skipped.
+``time_fn`` and ``sleep_fn`` are injected, so a fake clock makes a run exactly repeatable.
+
+Faults: an exception inside a step commands the plant with u = 0, is logged with its traceback,
+is kept in ``status()["error"]`` and stops stepping; the thread lives on and ``reset`` recovers.
+
+Listeners (``add_listener(fn)``) get each telemetry row (a tuple in ``telemetry.FIELDS`` order)
+in the engine thread, right after the step; they must be quick (a CSV line, not a plot).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import params as params_mod
+from . import sma
+from .closedloop import ClosedLoop
+from .params import Params
+from .plant import PlantInterface, SimulatedPlant
+from .telemetry import Telemetry, capacity_for
+
+log = logging.getLogger("smaweb.engine")
+
+KINDS = ("set", "estop", "pause", "resume", "step", "speed", "reset", "reset_filter")
+SIM_ONLY = ("pause", "resume", "step", "speed")
+NAN = float("nan")
+
+
+class EngineError(RuntimeError):
+    """A command the engine refuses (wrong kind, simulation-only on a rig, ...)."""
+
+
+@dataclass(frozen=True)
+class Command:
+    kind: str
+    value: Any = None
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise EngineError(f"command {self.kind!r}: unknown, expected one of {KINDS}")
+
+
+class Engine:
+    """The closed loop on a clock, with a command queue and telemetry. See the module doc."""
+
+    def __init__(self, p: Params, plant: PlantInterface | None = None, *,
+                 simulated: bool | None = None, time_fn: Callable[[], float] = time.perf_counter,
+                 sleep_fn: Callable[[float], None] = time.sleep,
+                 capacity: int | None = None):  # fmt: skip
+        self.plant = plant if plant is not None else SimulatedPlant(p)
+        self.simulated = isinstance(self.plant, SimulatedPlant) if simulated is None else simulated
+        self.time_fn, self.sleep_fn = time_fn, sleep_fn
+        self._p = p
+        self._true_nominal = p.nominal  # the simulated wire; the Nominal folder edits the model
+        self.loop = ClosedLoop(p, self.plant)
+        self.telemetry = Telemetry(capacity or capacity_for(p.loop.ts_s))
+        self._queue: queue.SimpleQueue[tuple[Command, Future]] = queue.SimpleQueue()
+        self._listeners: list[Callable[[tuple], None]] = []
+        self._halt = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wall0: float | None = None
+        self._t0 = 0.0
+        self._k = 0
+        self._reanchor = True
+        self.paused = False
+        self._pending_steps = 0
+        self.error: dict[str, Any] | None = None
+        self.steps = self.overruns = self.skipped = self.commands = self.refused = 0
+
+    # -- public API ------------------------------------------------------------------------
+    @property
+    def params(self) -> Params:
+        """The parameters in force (a frozen object: safe to read from any thread)."""
+        return self._p
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        if self.running:
+            raise EngineError("the engine thread is already running")
+        self._halt.clear()
+        self._thread = threading.Thread(target=self._run, name="smaweb-engine", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """End the thread (if any) and leave the actuator off (u = 0)."""
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        self._zero()
+
+    def submit(self, cmd: Command | str, value: Any = None) -> Future:
+        """Queue a command for the next gap between steps; the Future resolves when applied."""
+        if isinstance(cmd, str):
+            cmd = Command(cmd, value)
+        fut: Future = Future()
+        self._queue.put((cmd, fut))
+        return fut
+
+    def run_for(self, duration_s: float) -> dict[str, Any]:
+        """Run ``duration_s`` of loop time (``duration_s / ts`` periods) in this thread."""
+        if self.running:
+            raise EngineError("run_for: the engine thread is running; stop() it first")
+        self._halt.clear()
+        self._run(max(0, round(duration_s / self._p.loop.ts_s)))
+        return self.status()
+
+    def snapshot(self, seconds: float | None = None, fields=None) -> dict[str, np.ndarray]:
+        """Copies of the newest ``seconds`` of telemetry (all held if None), oldest first."""
+        last = None if seconds is None else max(1, round(seconds / self._p.loop.ts_s))
+        return self.telemetry.snapshot(last, fields)
+
+    def add_listener(self, fn: Callable[[tuple], None]) -> None:
+        """Call ``fn(row)`` in the engine thread after every step (keep it quick)."""
+        self._listeners.append(fn)
+
+    def status(self, window_s: float = 10.0) -> dict[str, Any]:
+        """Counters, and lateness/compute percentiles over the last ``window_s`` of steps."""
+        s = self.snapshot(window_s, ("t", "sched", "late", "compute"))
+        n = s["t"].size
+        pct = (lambda a, q: float(np.percentile(a, q))) if n else (lambda a, q: NAN)
+        span = float(s["sched"][-1] - s["sched"][0]) if n > 1 else 0.0
+        return {
+            "running": self.running, "simulated": self.simulated, "paused": self.paused,
+            "stop": self.loop.stop, "speed": self._p.loop.speed, "ts_s": self._p.loop.ts_s,
+            "steps": self.steps, "t_s": float(s["t"][-1]) if n else 0.0,
+            "overruns": self.overruns, "skipped": self.skipped,
+            "commands": self.commands, "refused": self.refused,
+            "rate_hz": (n - 1) / span if span > 0 else NAN,
+            "late_p50_s": pct(s["late"], 50), "late_p99_s": pct(s["late"], 99),
+            "compute_p50_s": pct(s["compute"], 50), "compute_p99_s": pct(s["compute"], 99),
+            "fault": self.loop.law.fault, "error": self.error,
+        }  # fmt: skip
+
+    # -- the thread ------------------------------------------------------------------------
+    def _period(self) -> float:
+        return self._p.loop.ts_s / (self._p.loop.speed if self.simulated else 1.0)
+
+    def _run(self, ticks: int | None = None) -> None:
+        if self._wall0 is None:
+            self._wall0 = self.time_fn()
+        self._reanchor = True
+        done = 0
+        while not self._halt.is_set() and (ticks is None or done < ticks):
+            deadline = self._t0 + self._k * self._period()
+            now = self.time_fn()
+            if self._reanchor:
+                self._t0, self._k, deadline, self._reanchor = now, 0, now, False
+            elif deadline > now:
+                self.sleep_fn(deadline - now)
+                now = self.time_fn()
+            self._tick(deadline, now)
+            done += 1
+
+    def _tick(self, deadline: float, now: float) -> None:
+        self._drain()  # commands only here: between two steps
+        stepped = False
+        if self.error is None and (not self.paused or self._pending_steps > 0):
+            if self.paused:
+                self._pending_steps -= 1
+            stepped = self._step(deadline, now)
+        if self._reanchor:
+            return
+        self._k += 1
+        end = self.time_fn()
+        period = self._period()
+        if end > self._t0 + self._k * period:  # ran past the next deadline
+            self.overruns += stepped
+            k_next = math.floor((end - self._t0) / period) + 1
+            self.skipped += k_next - self._k
+            self._k = k_next
+
+    def _step(self, deadline: float, start: float) -> bool:
+        try:
+            rec, _ = self.loop.step()
+            end = self.time_fn()
+            d, T, xi = self._truth()
+            row = (
+                rec.t, deadline - self._wall0, start - deadline, end - start,
+                rec.r, rec.y, rec.u, rec.z1, rec.f1, rec.f2, rec.f3,
+                rec.d_model, rec.T_model, rec.xi_model, d, T, xi,
+                rec.compensated, rec.saturated, rec.cutoff, rec.fault, rec.ok, self.loop.stop,
+            )  # fmt: skip
+            self.telemetry.append(row)
+            self.steps += 1
+            for fn in self._listeners:
+                fn(row)
+            return True
+        except Exception as e:  # noqa: BLE001 - any fault in a step must leave u = 0
+            self._fault(e)
+            return False
+
+    def _truth(self) -> tuple[float, float, float]:
+        if not self.simulated:
+            return NAN, NAN, NAN
+        pl = self.plant
+        return pl.state.d, pl.temperature_c, pl.xi
+
+    def _fault(self, e: BaseException) -> None:
+        tb = traceback.format_exc()
+        log.error("exception in a control step, u = 0 until reset:\n%s", tb)
+        self.error = {"message": f"{type(e).__name__}: {e}", "traceback": tb,
+                      "step": self.steps}  # fmt: skip
+        self._zero()
+
+    def _zero(self) -> None:
+        try:
+            self.plant.command(0.0)
+        except Exception:  # noqa: BLE001 - the plant itself may be what failed
+            log.exception("commanding u = 0 failed too")
+
+    # -- commands --------------------------------------------------------------------------
+    def _drain(self) -> None:
+        while True:
+            try:
+                cmd, fut = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                result = self._apply(cmd)
+            except Exception as e:  # noqa: BLE001 - refused; reported through the Future
+                self.refused += 1
+                fut.set_exception(e)
+            else:
+                self.commands += 1
+                fut.set_result(result)
+
+    def _apply(self, cmd: Command) -> Params:
+        kind, value = cmd.kind, cmd.value
+        if kind in SIM_ONLY and not self.simulated:
+            raise EngineError(f"command {kind!r}: only in simulation, not on a rig")
+        if kind == "set":
+            self._set(dict(value))
+        elif kind == "speed":
+            self._set({"loop.speed": value})
+        elif kind == "estop":
+            self.loop.stop = bool(value)
+        elif kind == "pause":
+            self.paused = True
+        elif kind == "resume":
+            self.paused, self._pending_steps, self._reanchor = False, 0, True
+        elif kind == "step":
+            if self.paused:
+                self._pending_steps += 1 if value is None else int(value)
+        elif kind == "reset":
+            self._reset()
+        elif kind == "reset_filter":
+            self.loop.reset_filter()
+        return self._p
+
+    def _set(self, values: dict[str, Any]) -> None:
+        new = params_mod.with_values(self._p, values)
+        old = self._p
+        if new.loop.ts_s != old.loop.ts_s:
+            raise EngineError("loop.ts_s cannot change while the engine runs; restart it")
+        if new.loop.speed != old.loop.speed:
+            if not self.simulated:
+                raise EngineError("loop.speed: only in simulation, a rig runs in real time")
+            self._reanchor = True
+        self.loop.retune(new)
+        if (new.plant != old.plant) and self.simulated:
+            wire = sma.plant_wire(self._true_nominal, new.plant)
+            self.plant.retune(new, wire=wire)
+        self._p = new
+
+    def _reset(self) -> None:
+        self.loop.reset()
+        self.error = None
+        self.telemetry.clear()
+        self.steps = self.overruns = self.skipped = 0
+        self._reanchor = True
