@@ -1,0 +1,113 @@
+"""What every panel shares: the context it talks to the engine through, and value binding.
+
+Panels never import the engine: ``server.py`` hands each one a :class:`Context` whose
+functions validate and queue commands. A viser callback only does that (it runs on viser's
+thread pool, concurrently with everything else).
+
+Echo guard: assigning ``handle.value`` from Python runs its ``on_update`` at once in the caller's
+thread with ``event.client`` None; :func:`bind` ignores those, so mirroring the engine's state
+into the GUI never sends the value back as a new command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import viser
+
+TOUCH_HOLD_S = 1.0  # a control a user moved this recently is not overwritten by refresh()
+
+
+@dataclass
+class Binding:
+    handle: Any
+    key: str
+    to_gui: Callable[[Any], Any]
+
+
+@dataclass
+class Context:
+    """The panels' view of the engine; built by ``server.py``.
+
+    ``get(key)`` the value in force; ``set(values)`` validates ``{"section.key": value}`` and
+    queues it, returning None or the refusal message; ``command(kind, value)`` queues an engine
+    command (pause, estop, ...); ``view`` holds display settings shared by every browser.
+    """
+
+    server: viser.ViserServer
+    get: Callable[[str], Any]
+    set: Callable[[dict[str, Any]], str | None]
+    command: Callable[..., None]
+    view: dict[str, Any] = field(default_factory=dict)
+    bindings: list[Binding] = field(default_factory=list)
+
+    def notify(self, event, title: str, body: str, color: str = "red") -> None:
+        """A notification for the browser that caused ``event`` (or every browser)."""
+        clients = [event.client] if event is not None and event.client is not None else None
+        for c in clients or self.server.get_clients().values():
+            c.add_notification(title, body, color=color, auto_close_seconds=8.0)
+
+    def apply(self, event, values: dict[str, Any]) -> bool:
+        """Validate and queue; on refusal notify and put the controls back. True if queued."""
+        err = self.set(values)
+        if err is None:
+            return True
+        self.notify(event, "Refused", err)
+        self.refresh(force=True)
+        return False
+
+    def refresh(self, force: bool = False) -> None:
+        """Mirror the values in force into every bound control (skipping ones just moved)."""
+        now = time.time()
+        for b in self.bindings:
+            if not force and now - b.handle.update_timestamp < TOUCH_HOLD_S:
+                continue
+            want = b.to_gui(self.get(b.key))
+            try:
+                same = math.isclose(float(b.handle.value), float(want), rel_tol=1e-9)
+            except (TypeError, ValueError):
+                same = b.handle.value == want
+            if not same:
+                b.handle.value = want  # fires on_update with client None: ignored
+
+
+def _same(v):
+    return v
+
+
+def bind(ctx: Context, handle, key: str, *, to_engine=_same, to_gui=_same, after=None):
+    """Send ``handle``'s user changes to parameter ``key``; keep it in sync with the engine."""
+    ctx.bindings.append(Binding(handle, key, to_gui))
+
+    @handle.on_update
+    def _(event) -> None:
+        if event.client is None:  # set from Python (mirroring): not a user change
+            return
+        if ctx.apply(event, {key: to_engine(handle.value)}) and after is not None:
+            after()
+
+    return handle
+
+
+def log_slider(ctx: Context, label: str, key: str, lo: float, hi: float, hint: str = ""):
+    """A slider over log10 of a positive parameter (Q and R scale)."""
+    h = ctx.server.gui.add_slider(label, lo, hi, 0.1, round(math.log10(ctx.get(key)), 1),
+                                  hint=hint or None)  # fmt: skip
+    return bind(ctx, h, key, to_engine=lambda v: 10.0**v, to_gui=lambda x: round(math.log10(x), 1))
+
+
+def pick_buttons(ctx: Context, label: str, key: str, picks: dict[str, float], handle):
+    """Quick-pick buttons that set ``key`` (and the control ``handle`` showing it)."""
+    group = ctx.server.gui.add_button_group(label, tuple(picks))
+
+    @group.on_click
+    def _(event) -> None:
+        value = picks[event.target.value]
+        if ctx.apply(event, {key: value}):
+            handle.value = value
+
+    return group

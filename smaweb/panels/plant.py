@@ -1,0 +1,68 @@
+"""Plant panel: the simulated rig's load, ambient and each mismatch effect (on/off and size).
+
+These change the simulated plant only; the controller's model is edited in *Nominal model*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .common import Context, bind, pick_buttons
+
+LOAD_PICKS = {f"{m:g} kg": m for m in (0.1, 0.3, 0.5, 0.8, 1.0)}  # Table 3
+STRESS_LIMIT_MPA = 172.0  # Flexinol's recommended maximum stress (the issue: about 0.86 kg)
+G = 9.80665  # m/s^2
+EFFECTS = (  # on/off key, size key, label, lo, hi, step
+    ("plant.stress_shift", "plant.clausius_mpa_per_c", "Stress shift (MPa/°C)", 1.0, 20.0, 0.1),
+    ("plant.phase_resistance", "plant.resistance_ratio_am", "Phase resistance R_A/R_M",
+     0.8, 1.5, 0.01),
+    ("plant.hot_convection", "plant.convection_exponent", "Hot convection exponent",
+     0.0, 0.5, 0.001),
+    ("plant.latent_heat", "plant.latent_heat_k", "Latent heat L/cp (K)", 0.0, 60.0, 0.5),
+    ("plant.quantise", "plant.encoder_bits", "Encoder bits", 8, 16, 1),
+    ("plant.noise", "plant.noise_mm", "Noise σ (mm)", 0.0, 0.1, 0.001),
+)  # fmt: skip
+
+
+def stress_mpa(load_kg: float, diameter_m: float) -> float:
+    return load_kg * G / (math.pi * diameter_m**2 / 4.0) / 1e6
+
+
+@dataclass
+class PlantPanel:
+    load: object
+    warning: object
+    ambient: object
+    effects: dict
+
+    def refresh_warning(self, ctx: Context) -> None:
+        s = stress_mpa(ctx.get("plant.load_kg"), ctx.get("nominal.wire_diameter_m"))
+        text = (f"⚠ wire stress {s:.0f} MPa, above the {STRESS_LIMIT_MPA:.0f} MPa limit"
+                if s > STRESS_LIMIT_MPA else f"wire stress {s:.0f} MPa")  # fmt: skip
+        if self.warning.content != text:
+            self.warning.content = text
+
+
+def build(ctx: Context) -> PlantPanel:
+    gui = ctx.server.gui
+    with gui.add_folder("Plant (simulation)"):
+        load = gui.add_slider("Load (kg)", 0.1, 1.0, 0.01, float(ctx.get("plant.load_kg")))
+        pick_buttons(ctx, "Loads", "plant.load_kg", LOAD_PICKS, load)
+        warning = gui.add_markdown("")
+        amb = gui.add_slider("Ambient (°C)", -10.0, 50.0, 0.5, float(ctx.get("plant.ambient_c")))
+        effects = {}
+        with gui.add_folder("Mismatch effects", expand_by_default=False):
+            for flag, size, label, lo, hi, step in EFFECTS:
+                on = gui.add_checkbox(label.split(" (")[0].split(" σ")[0] + " on",
+                                      bool(ctx.get(flag)))  # fmt: skip
+                v = ctx.get(size)
+                h = gui.add_slider(label, lo, hi, step, min(max(v, lo), hi))
+                effects[flag], effects[size] = on, h
+                bind(ctx, on, flag)
+                bind(ctx, h, size)
+    panel = PlantPanel(load, warning, amb, effects)
+    bind(ctx, load, "plant.load_kg", after=lambda: panel.refresh_warning(ctx))
+    bind(ctx, amb, "plant.ambient_c")
+    panel.refresh_warning(ctx)
+    return panel
