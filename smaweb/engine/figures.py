@@ -17,11 +17,17 @@ def _label(f: float) -> str:
     return f"1/{1 / f:.0f} Hz"
 
 
+def _measured(trace, f: float) -> np.ndarray:
+    """The part of a trace after the warm-up period (the first period, 1/f)."""
+    a = np.asarray(trace)
+    return a[a[:, 0] >= 1.0 / f]
+
+
 def fig_openloop(rows, traces, path: Path, estimated: bool) -> Path:
     """Fig. 5 (model output vs measurement) or Fig. 6 (with active estimation)."""
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows)), squeeze=False)
     for ax, row, tr in zip(axes[:, 0], rows, traces, strict=True):
-        a = np.asarray(tr)
+        a = _measured(tr, row["frequency_hz"])
         ax.plot(a[:, 0], a[:, 1] * MM, "b-", lw=1, label="measurement")
         ax.plot(a[:, 0], a[:, 2] * MM, "r:", lw=1.2, label="model output")
         if estimated:
@@ -29,7 +35,7 @@ def fig_openloop(rows, traces, path: Path, estimated: bool) -> Path:
         ax.set_title(f"open-loop sine current, {_label(row['frequency_hz'])}", fontsize=9)
         ax.set_ylabel("position (mm)")
         ax.legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("time (s)")
+    axes[-1, 0].set_xlabel("time (s), after the warm-up period")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -41,7 +47,7 @@ def fig_tracking(rows, traces, path: Path, title_of) -> Path:
     n = len(rows)
     fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 5), squeeze=False, sharex="col")
     for j, (row, (sfc, am)) in enumerate(zip(rows, traces, strict=True)):
-        s, a = np.asarray(sfc), np.asarray(am)
+        s, a = _measured(sfc, row["frequency_hz"]), _measured(am, row["frequency_hz"])
         top, bot = axes[0, j], axes[1, j]
         top.plot(s[:, 0], s[:, 1] * MM, "k-.", lw=1, label="reference")
         top.plot(s[:, 0], s[:, 2] * MM, "r:", lw=1.2, label="SFC")
@@ -50,7 +56,7 @@ def fig_tracking(rows, traces, path: Path, title_of) -> Path:
         bot.plot(a[:, 0], (a[:, 2] - a[:, 1]) * MM, "g-", lw=1)
         top.set_title(title_of(row), fontsize=9)
         top.set_ylim(-2, 14)
-        bot.set_xlabel("time (s)")
+        bot.set_xlabel("time (s), after warm-up")
     axes[0, 0].set_ylabel("position (mm)")
     axes[1, 0].set_ylabel("error (mm)")
     axes[0, 0].legend(fontsize=7)
