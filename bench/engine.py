@@ -1,0 +1,95 @@
+"""Engine benchmark (issue 2): run `python bench/engine.py`.
+
+Prints, measured side by side in one run (medians, the machine is shared and noisy):
+1. the median cost of one engine step (plant, estimator, controller), filterpy and steady gain;
+2. `smaweb experiment all` as a multiple of real time on two worker processes;
+3. the same closed loop written the straightforward way (scipy's solve_ivp for the plant and the
+   reference model each step, filterpy for the filter), as a ratio to ours.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from scipy.integrate import solve_ivp
+
+from smaweb.engine import experiments, params, plant, sma
+from smaweb.engine.closedloop import ClosedLoop
+from smaweb.engine.plant import SimulatedPlant
+
+
+def step_cost_us(p, steady: bool, batches: int = 15, per: int = 400) -> float:
+    loop = ClosedLoop(p, SimulatedPlant(p), steady=steady)
+    for _ in range(2000):  # past the start-up transient
+        loop.step()
+    costs = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(per):
+            loop.step()
+        costs.append((time.perf_counter() - t0) / per * 1e6)
+    return statistics.median(costs)
+
+
+def solve_ivp_advance(s: plant.WireState, u: float, dt: float, w: sma.Wire) -> plant.WireState:
+    """One sample by solve_ivp (Radau: the mechanics are stiff), the way one would first write it."""
+    T = w.T_amb + s.x1
+    rate = sma.heat_rate(s.x1, sma.xi_of(T, s.branch, w), u, w)
+    b = sma.switched(s.branch, rate > 0.0, T, w) if rate != 0.0 else s.branch
+
+    def rhs(_t, y):
+        Ty = w.T_amb + y[0]
+        xi = sma.xi_of(Ty, b, w)
+        dxi = sma.dxi_dT(Ty, b, w)
+        return [sma.heat_rate(y[0], xi, u, w, dxi), y[2], sma.acceleration(y[1], y[2], xi, w)]
+
+    sol = solve_ivp(rhs, (0.0, dt), [s.x1, s.d, s.v], method="Radau", rtol=1e-6, atol=1e-9)
+    x1, d, v = sol.y[:, -1]
+    return plant.WireState(x1, d, v, b)
+
+
+class SolveIvpPlant(SimulatedPlant):
+    def command(self, u: float) -> None:
+        self.u = u
+        self.state = solve_ivp_advance(self.state, u, self.ts_s, self.wire)
+        self.t_s += self.ts_s
+
+
+def straightforward_cost_us(p, steps: int = 400) -> float:
+    loop = ClosedLoop(p, SolveIvpPlant(p), steady=False)
+    model = loop.model
+    model.advance = lambda u, dt: setattr(
+        model, "state", solve_ivp_advance(model.state, u, dt, model.wire)
+    )
+    for _ in range(50):
+        loop.step()
+    costs = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(steps // 5):
+            loop.step()
+        costs.append((time.perf_counter() - t0) / (steps // 5) * 1e6)
+    return statistics.median(costs)
+
+
+def main() -> None:
+    p = params.load()
+    ours_kf = step_cost_us(p, steady=False)
+    ours_ss = step_cost_us(p, steady=True)
+    naive = straightforward_cost_us(p)
+    print(f"engine step (plant + filterpy KalmanFilter + AM-SFC), median: {ours_kf:8.1f} us")
+    print(f"engine step (plant + steady-state gain + AM-SFC), median:    {ours_ss:8.1f} us")
+    print(f"straightforward step (solve_ivp x2 + filterpy), median:      {naive:8.1f} us")
+    print(f"  ratio straightforward / ours (filterpy):     {naive / ours_kf:8.1f}x")
+    print(f"  ratio straightforward / ours (steady gain):  {naive / ours_ss:8.1f}x")
+    t0 = time.perf_counter()
+    result, _ = experiments.run(["table1", "table2", "table3"], p, workers=2)
+    wall = time.perf_counter() - t0
+    sim = sum(r["simulated_s"] for r in result.values())
+    print(f"experiment all: {sim:.0f} simulated s in {wall:.2f} s wall on 2 workers: "
+          f"{sim / wall:.0f}x real time")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
