@@ -86,7 +86,7 @@ class SerialRig:
         self._ser = None
         self._closing = False
         self._seq = 0
-        self.cmd_seq = 0  # seq of the last COMMAND sent
+        self.cmd_seq = 0  # seq of the last COMMAND command() sent
         self.tel_seq = 0  # seq of the telemetry the last sample() returned
         self._rx: _Rx | None = None
         self._taken = 0
@@ -118,7 +118,9 @@ class SerialRig:
         """Send u = i^2 (A^2, capped to [0, u_max]; 0 after a bad sample), await the next."""
         if not (math.isfinite(u) and self._last_ok):
             u = 0.0
-        self._send(min(max(u, 0.0), self.u_max))
+        seq = self._send(min(max(u, 0.0), self.u_max))
+        if seq is not None:
+            self.cmd_seq = seq  # the controller's command, not a safety zero sent since
         self._wait_next()
 
     def reset(self) -> None:
@@ -185,29 +187,35 @@ class SerialRig:
                 return False
             return True
 
-    def _send(self, u: float) -> None:
+    def _send(self, u: float) -> int | None:
+        """One COMMAND of u (A^2); its seq if it went to the port."""
         ua = pr.current_to_ua(u)
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFFFF
             seq = self._seq
         if self._write(pr.encode(pr.Command(seq, pr.ENABLE if ua else 0, ua))):
-            self.cmd_seq = seq
             self.counters["commands"] += 1
+            return seq
+        return None
 
     def _wait_next(self) -> None:
-        """Until a telemetry newer than the last sample arrives, or the period's deadline."""
+        """Until a telemetry newer than the last sample arrives, the link drops, or the period's
+        deadline passes (then it counts as late, and u = 0 goes out at once)."""
         with self._cv:
+            up = self.state in ("connected", "fault")
             while self._rx is None or self._rx.n == self._taken:
-                left = self._deadline - self.clock()
-                if left <= 0:
+                now = self.clock()
+                if up and self.state not in ("connected", "fault"):  # lost: no need to wait
+                    self._deadline = now + self.ts_s + self.grace_s
+                    return
+                if now >= self._deadline:
                     break
-                self._cv.wait(left)
+                self._cv.wait(self._deadline - now)
             else:
                 return
-            now = self.clock()
             self._deadline = max(self._deadline + self.ts_s, now + 0.5 * self.ts_s)
-            if self.state not in ("connected", "fault"):
-                return
+            if not up:
+                return  # no link: this only paces the loop
             self.counters["late"] += 1
             self._set_state("fault", "telemetry late")
         self._send(0.0)

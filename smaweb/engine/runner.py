@@ -1,9 +1,9 @@
 """``smaweb run --rig URL|sim --duration S [--json PATH] [--record PATH]``: a headless closed loop.
 
-The loop is ``ClosedLoop.step`` once per period. A rig paces it (``SerialRig.command`` waits for
-the next telemetry); the embedded simulation is paced here by absolute deadlines
-``t0 + k Ts / speed``, so a late period does not shift the ones after it. SIGINT and SIGTERM end
-the loop at the next period; the finally clause commands u = 0 (the rig sends it and closes).
+The loop is the real-time ``loop.Engine`` (``ClosedLoop.step`` once per period). A rig paces it
+(``SerialRig.command`` waits for the next telemetry); the embedded simulation runs to the
+engine's absolute deadlines. SIGINT and SIGTERM end the loop at the next period; the engine's
+stop and the rig's close command u = 0.
 
 The result has the row fields of ``smaweb experiment track`` for the controller that ran (the
 other's are null), the first reference period discarded as warm-up, plus the link statistics
@@ -17,14 +17,19 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
+from typing import NamedTuple
 
 from . import metrics
-from .closedloop import ClosedLoop, StepRecord
+from .loop import Engine
 from .params import Params
 from .plant import SimulatedPlant
 from .reference import period_s
+from .telemetry import INDEX
 
+ENGINE_KEYS = ("steps", "overruns", "skipped", "late_p50_s", "late_p99_s", "compute_p99_s",
+               "error")  # fmt: skip
 CONNECT_S = 5.0  # how long to wait for the rig's first handshake before running in safe state
 RECORD_FIELDS = ("wall", "t", "r", "y", "u", "z1", "f3", "ok", "saturated", "tel_seq", "cmd_seq",
                  "state")  # fmt: skip
@@ -52,26 +57,55 @@ class Stop:
         self.signal = signal.Signals(signum).name
 
 
-def run_loop(cl: ClosedLoop, plant, n_steps: int, stop: Stop, speed: float = 1.0) -> list:
-    """n_steps periods; rows (wall, StepRecord, tel_seq, cmd_seq, state) for the record."""
-    rows = []
+class Rec(NamedTuple):
+    """The part of an engine telemetry row the summary and the record use."""
+
+    t: float
+    r: float
+    y: float
+    u: float
+    z1: float
+    f3: float
+    ok: bool
+    saturated: bool
+
+
+def run_engine(p: Params, plant, n_steps: int, stop: Stop) -> tuple[list, dict]:
+    """n_steps periods through the real-time Engine; rows (wall, Rec, tel_seq, cmd_seq, state).
+
+    A paced plant (the rig) sets the rate itself, so the engine is given a sleep that returns
+    at once; the simulation sleeps to the engine's absolute deadlines.
+    """
     paced = getattr(plant, "paced", False)
-    period = cl.ts / speed
-    t0 = time.monotonic()
-    for k in range(n_steps):
-        if stop.signal:
-            break
-        rec, _ = cl.step()
-        state = getattr(plant, "state", "sim")
-        rows.append((time.time(), rec, getattr(plant, "tel_seq", k), getattr(plant, "cmd_seq", k),
-                     state))  # fmt: skip
-        if not paced:
-            wait = t0 + (k + 1) * period - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            elif wait < -10 * period:  # far behind (the machine stalled): start afresh
-                t0 = time.monotonic() - (k + 1) * period
-    return rows
+    eng = Engine(p, plant, sleep_fn=(lambda s: None) if paced else time.sleep)
+    rows: list = []
+    done = threading.Event()
+    ix = [INDEX[f] for f in Rec._fields]
+
+    def listen(row: tuple) -> None:  # in the engine thread, right after each step
+        if len(rows) < n_steps:
+            rec = Rec(*(row[i] for i in ix))
+            rows.append(
+                (
+                    time.time(),
+                    rec,
+                    getattr(plant, "tel_seq", len(rows)),
+                    getattr(plant, "cmd_seq", len(rows)),
+                    getattr(plant, "state", "sim"),
+                )
+            )
+        if len(rows) >= n_steps:
+            done.set()
+
+    eng.add_listener(listen)
+    eng.start()
+    try:
+        while not done.wait(0.05) and not stop.signal and eng.error is None:
+            pass
+    finally:
+        eng.stop()  # ends the thread and commands u = 0
+    status = eng.status()
+    return rows, {k: status[k] for k in ENGINE_KEYS}
 
 
 def safe_episodes(rows: list) -> list[dict]:
@@ -101,7 +135,7 @@ def safe_episodes(rows: list) -> list[dict]:
     return out
 
 
-def summarise(records: list[StepRecord], p: Params) -> dict:
+def summarise(records: list, p: Params) -> dict:
     """The ``experiment track`` row for the controller that ran, after one warm-up period."""
     warm = period_s(p.reference)
     kept = [r for r in records if r.t >= warm and r.ok]
@@ -142,7 +176,7 @@ def _clean(x):
     return x
 
 
-def report(rows: list, p: Params, plant, wall_s: float, stop: Stop) -> dict:
+def report(rows: list, p: Params, plant, wall_s: float, stop: Stop, engine: dict) -> dict:
     records = [r[1] for r in rows]
     run = {
         "rig": getattr(plant, "url", "sim"),
@@ -152,6 +186,7 @@ def report(rows: list, p: Params, plant, wall_s: float, stop: Stop) -> dict:
         "periods": len(records),
         "stopped_by": stop.signal,
         "safe_state": safe_episodes(rows),
+        "engine": engine,
     }
     if hasattr(plant, "stats"):
         run["link"] = plant.stats()
@@ -160,15 +195,23 @@ def report(rows: list, p: Params, plant, wall_s: float, stop: Stop) -> dict:
 
 
 def say(run: dict) -> None:
-    """One line per fault episode on stderr: the link state and how soon u was 0."""
-    for e in run["safe_state"]:
-        if e["periods_to_safe"] is None:
+    """On stderr: each long fault episode (a lost link, 10 periods or more), then a summary."""
+    eps = run["safe_state"]
+    for e in eps:
+        if e["state"] in ("connected", "fault") and e["bad_periods"] < 10:
             continue
-        ms = 1e3 * (e["safe_wall"] - e["last_ok_wall"])
+        when = "never" if e["safe_wall"] is None else (
+            f"after {e['periods_to_safe']} period(s), "
+            f"{1e3 * (e['safe_wall'] - e['last_ok_wall']):.1f} ms after the last valid sample"
+        )  # fmt: skip
         back = "recovered" if e["recovered"] else "not recovered"
-        print(f"smaweb run: link {e['state']}: safe state u = 0 after {e['periods_to_safe']} "
-              f"period(s), {ms:.1f} ms after the last valid sample; {e['bad_periods']} "
-              f"period(s) without a sample, {back}", file=sys.stderr)  # fmt: skip
+        print(f"smaweb run: link {e['state']}: safe state u = 0 {when}; {e['bad_periods']} "
+              f"period(s) without a valid sample, {back}", file=sys.stderr)  # fmt: skip
+    if eps:
+        worst = max((e["periods_to_safe"] or 0) for e in eps)
+        bad = sum(e["bad_periods"] for e in eps)
+        print(f"smaweb run: {len(eps)} fault episode(s), {bad} period(s) without a valid sample, "
+              f"u = 0 within {worst} period(s) each", file=sys.stderr)  # fmt: skip
 
 
 def main(args, params: Params) -> int:
@@ -181,11 +224,11 @@ def main(args, params: Params) -> int:
     n = max(1, round(args.duration / params.loop.ts_s))
     t0 = time.monotonic()
     try:
-        cl = ClosedLoop(params, plant)
-        rows = run_loop(cl, plant, n, stop, params.loop.speed if args.rig == "sim" else 1.0)
+        rows, engine = run_engine(params, plant, n, stop)
     finally:
-        plant.command(0.0) if args.rig == "sim" else plant.close()
-    out = report(rows, params, plant, time.monotonic() - t0, stop)
+        if hasattr(plant, "close"):
+            plant.close()  # u = 0 to the rig, then the port closed
+    out = report(rows, params, plant, time.monotonic() - t0, stop, engine)
     say(out["run"])
     if getattr(args, "record", None):
         write_record(args.record, rows)

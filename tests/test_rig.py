@@ -1,0 +1,261 @@
+"""The rig over a real pseudo-terminal: ``smaweb rig-emulator --pty`` in a subprocess.
+
+No mock of the link anywhere: the emulator is the simulated plant behind the protocol in its own
+process, the host is ``smaweb run`` in another (or SerialRig / raw pyserial in this one).
+Time limits asserted are only the safety deadlines of issue 4 (two periods to the safe state,
+the 50 ms device watchdog), measured in control periods or in device time where possible.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import serial
+
+from smaweb.engine import params, runner
+from smaweb.engine import protocol as pr
+from smaweb.engine.closedloop import ClosedLoop
+from smaweb.engine.plant import SimulatedPlant
+from smaweb.engine.rig import SerialRig
+
+TS = 0.005  # loop.ts_s, the paper's 5 ms sample time
+PY = [sys.executable, "-m", "smaweb"]
+
+
+class Procs:
+    """Subprocesses started by a test, each killed at teardown if still alive."""
+
+    def __init__(self) -> None:
+        self.all: list[subprocess.Popen] = []
+
+    def emulator(self, link, *extra: str) -> tuple[subprocess.Popen, str]:
+        cmd = [*PY, "rig-emulator", "--pty", "--link", str(link), *extra]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.all.append(p)
+        ready, _, _ = select.select([p.stdout], [], [], 20.0)
+        assert ready, "the emulator printed no path within 20 s"
+        return p, p.stdout.readline().strip()
+
+    def run(self, rig: str, duration: float, tmp_path, *sets: str) -> subprocess.Popen:
+        cmd = [*PY, "run", "--rig", rig, "--duration", str(duration), "--json",
+               str(tmp_path / "run.json"), "--record", str(tmp_path / "rec.csv")]  # fmt: skip
+        for s in sets:
+            cmd += ["--set", s]
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.all.append(p)
+        return p
+
+    def close(self) -> None:
+        for p in self.all:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+            for f in (p.stdout, p.stderr):
+                if f:
+                    f.close()
+
+
+@pytest.fixture
+def procs():
+    ps = Procs()
+    yield ps
+    ps.close()
+
+
+def finish(p: subprocess.Popen, tmp_path, timeout: float) -> tuple[dict, str, list[dict]]:
+    _, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err
+    out = json.loads((tmp_path / "run.json").read_text())["run"]
+    with open(tmp_path / "rec.csv") as f:
+        rows = list(csv.DictReader(f))
+    return out, err, rows
+
+
+def wait_for_commands(log_path, n: int, timeout: float = 20.0) -> None:
+    """Until the emulator's log shows n commands from the host."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if log_path.exists() and log_path.read_text().count("\ncmd,") >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"fewer than {n} commands reached the emulator in {timeout} s")
+
+
+def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path):
+    sets = ("reference.frequency_hz=0.1",)
+    _, url = procs.emulator(tmp_path / "rig")
+    duration = 20.0  # two reference periods at 0.1 Hz: one warm-up, one measured (21)
+    out, _, _ = finish(procs.run(url, duration, tmp_path, *sets), tmp_path, 90)
+    p = params.load(None, list(sets))
+    cl = ClosedLoop(p, SimulatedPlant(p))
+    direct = runner.summarise([cl.step()[0] for _ in range(round(duration / TS))], p)
+    err_rig, err_sim = out["rows"][0]["err_amsfc_mm"], direct["err_amsfc_mm"]
+    assert out["rows"][0]["err_sfc_mm"] is None  # only the controller that ran is filled
+    # issue 4: "an Err_track within 20 % of the same condition in direct simulation"
+    assert abs(err_rig - err_sim) <= 0.20 * err_sim, (err_rig, err_sim, out["link"])
+    link = out["link"]
+    assert link["frames"] > 0.9 * duration / TS  # one telemetry a period, a few may be late
+    assert link["crc_errors"] == link["out_of_range"] == link["reconnects"] == 0
+
+
+def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
+    link, log = tmp_path / "rig", tmp_path / "emu.csv"
+    em, url = procs.emulator(link, "--log", str(log))
+    run = procs.run(url, 7.0, tmp_path)
+    wait_for_commands(log, 200)  # 200 periods = 1 s of closed loop before the fault
+    os.kill(em.pid, signal.SIGKILL)
+    killed = time.time()
+    time.sleep(1.0)  # one second without a device, then a new one on the same --link
+    procs.emulator(link)
+    out, err, rows = finish(run, tmp_path, 30)
+    lost = [e for e in out["safe_state"] if e["first_bad_wall"] >= killed - TS]
+    assert lost, out["safe_state"]
+    e = lost[0]
+    assert e["state"] == "reconnecting"
+    # issue 4: "killing the emulator mid-run puts the host in the safe state within two
+    # periods", counted in control periods: the first period without a valid sample commands 0
+    assert e["periods_to_safe"] <= 2
+    # and in wall time from the kill: two periods, plus 40 ms for a loaded 2-core machine to
+    # deliver the hang-up and schedule the two threads; 50 ms in all is the device watchdog's
+    # own time (docs/rig-protocol.md), which the host must not be slower than.
+    assert e["safe_wall"] - killed <= 2 * TS + 0.040, e["safe_wall"] - killed
+    assert all(float(r["u"]) == 0.0 for r in rows if e["first_bad_wall"] <= float(r["wall"])
+               and r["state"] == "reconnecting")  # fmt: skip
+    assert "safe state u = 0" in err and "reconnecting" in err
+    # "restarting it reconnects without user action": the link came back and samples flowed
+    assert out["link"]["reconnects"] >= 1 and e["recovered"]
+    after = [r for r in rows if float(r["wall"]) > killed + 1.0 and r["ok"] == "1"]
+    assert len(after) > 100  # of the 5 s left after the restart, at least 0.5 s of samples
+
+
+def test_bad_frames_from_the_device_are_counted_dropped_and_never_acted_on(procs, tmp_path):
+    log = tmp_path / "emu.csv"
+    faults = ("garbage:1.0:0.4", "truncate:1.4:0.3", "crc:1.7:0.3:0.5", "range:2.0:0.2")
+    extra = [a for f in faults for a in ("--fault", f)]
+    _, url = procs.emulator(tmp_path / "rig", "--log", str(log), *extra)
+    out, err, rows = finish(procs.run(url, 3.0, tmp_path), tmp_path, 30)
+    link = out["link"]
+    assert link["crc_errors"] > 0 and link["framing_errors"] > 0 and link["out_of_range"] > 0
+    with open(log) as f:
+        emu = list(csv.DictReader(f))
+    sent = {int(r["seq"]): int(r["counts"]) for r in emu if r["kind"] == "tel"}
+    step_m = 2 * math.pi * 0.01 / 2**12  # plant.pulley_radius_m 10 mm, 12-bit encoder
+    used = [r for r in rows if r["ok"] == "1"]
+    # every sample the controller used is a telemetry the device sent, value for value: no
+    # corrupted frame was taken for a good one ...
+    assert used and all(float(r["y"]) == sent[int(r["tel_seq"])] * step_m for r in used)
+    # ... and none of the impossible positions of the "range" fault (2**31 - 1 counts) got in
+    assert max(abs(float(r["y"])) for r in used) < 0.34  # nominal.wire_length_m
+    # every command the device received is one the controller computed, or the safe u = 0
+    computed = {int(r["cmd_seq"]): pr.current_to_ua(float(r["u"])) for r in rows}
+    got = [(int(r["seq"]), int(r["current_ua"])) for r in emu if r["kind"] == "cmd"]
+    assert got and all(ua == 0 or computed.get(seq) == ua for seq, ua in got)
+
+
+def handshake(port: serial.Serial) -> pr.FrameParser:
+    port.write(b"\x00" + pr.encode(pr.Hello(pr.VERSION, 99)))
+    parser = pr.FrameParser()
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        if any(isinstance(m, pr.HelloAck) for m in parser.feed(port.read(port.in_waiting or 1))):
+            return parser
+    raise AssertionError("no HELLO_ACK")
+
+
+def telemetry(port, parser, seconds: float, each=None) -> list[pr.Telemetry]:
+    out: list[pr.Telemetry] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for m in parser.feed(port.read(port.in_waiting or 1)):
+            if isinstance(m, pr.Telemetry):
+                out.append(m)
+                if each:
+                    each(m)
+    return out
+
+
+def test_the_device_drops_bad_commands_and_counts_them(procs, tmp_path):
+    _, url = procs.emulator(tmp_path / "rig")
+    with serial.serial_for_url(url, timeout=0.01) as port:
+        parser = handshake(port)
+        state = {"seq": 0, "ua": 200_000}
+
+        def keep_commanding(m):  # a valid command every period keeps the watchdog fed
+            state["seq"] += 1
+            port.write(pr.encode(pr.Command(state["seq"], pr.ENABLE, state["ua"])))
+
+        telemetry(port, parser, 0.2, keep_commanding)
+        bad = bytearray(pr.pack_body(pr.Command(500, pr.ENABLE, 440_000)))
+        bad[-1] ^= 0xFF
+        wrong = [pr.cobs_encode(bytes(bad)) + b"\x00",  # a bad CRC
+                 pr.encode(pr.Command(501, pr.ENABLE, 440_000))[:6] + b"\x00",  # truncated
+                 bytes([0x17, 0xFE, 0x03, 0x99, 0x42]) + b"\x00"]  # random bytes  # fmt: skip
+        port.write(b"".join(wrong))
+        state["ua"] = 250_000
+        tel = telemetry(port, parser, 0.2, keep_commanding)
+    # three frames were sent wrong, three are counted (device rule 3); none was applied
+    assert tel[-1].bad_frames == 3
+    assert {t.current_ua for t in tel} <= {200_000, 250_000}
+    assert not any(t.status & pr.ST_WATCHDOG for t in tel)
+
+
+def test_the_device_watchdog_trips_when_the_host_stops_sending(procs, tmp_path):
+    _, url = procs.emulator(tmp_path / "rig")
+    with serial.serial_for_url(url, timeout=0.01) as port:
+        parser = handshake(port)
+        seq = {"n": 0}
+
+        def command(m):
+            if seq["n"] < 60:  # 60 periods = 0.3 s of commands, then the host goes quiet
+                seq["n"] += 1
+                port.write(pr.encode(pr.Command(seq["n"], pr.ENABLE, 300_000)))
+            else:  # heartbeats go on: they show the link alive but do not feed the watchdog
+                port.write(pr.encode(pr.Heartbeat(m.seq)))
+
+        tel = telemetry(port, parser, 0.8, command)
+    last = next(t for t in tel if t.cmd_seq == 60)  # first period after the last command
+    trip = next(t for t in tel if t.status & pr.ST_WATCHDOG)
+    assert last.current_ua == 300_000 and trip.current_ua == 0
+    # device rule 1: current off when no valid command came for 50 ms. The last command
+    # arrived in the period before `last`, the rule is checked at each period start, so in
+    # device time the trip comes 45-55 ms after `last` (one 5 ms period either way).
+    assert 45_000 < trip.t_us - last.t_us <= 55_000, trip.t_us - last.t_us
+    after = tel[tel.index(trip) :]
+    assert all(t.current_ua == 0 and t.status & pr.ST_WATCHDOG for t in after)
+
+
+def test_serial_rig_over_tcp_and_loop(procs):
+    em = subprocess.Popen([*PY, "rig-emulator", "--tcp", "0"], stdout=subprocess.PIPE,
+                          stderr=subprocess.DEVNULL, text=True)  # fmt: skip
+    procs.all.append(em)
+    url = em.stdout.readline().strip()
+    assert url.startswith("socket://127.0.0.1:")
+    p = params.Params()
+    rig = SerialRig(url, p)
+    try:
+        assert rig.wait_state("connected", 10.0), rig.stats()
+        cl = ClosedLoop(p, rig)
+        recs = [cl.step()[0] for _ in range(100)]
+        assert sum(r.ok for r in recs) > 50  # most of 100 periods bring a sample
+        assert rig.ping(1.0) is not None  # the heartbeat echo
+    finally:
+        rig.close()
+    assert rig.stats()["state"] == "closed"
+    # loop:// echoes the host's own HELLO back: no HELLO_ACK, so never connected, never a sample
+    lo = SerialRig("loop://", p)
+    try:
+        assert not lo.wait_state("connected", 1.2)
+        assert not lo.sample().ok
+        lo.command(0.1)  # does not raise, sends nothing: the link is not up
+        assert lo.stats()["commands"] == 0
+    finally:
+        lo.close()
