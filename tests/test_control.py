@@ -153,3 +153,16 @@ def test_switching_between_sfc_and_amsfc_has_no_jump():
         raw = switch_jump(0.0, start)  # the same switch without the transfer
         assert raw > 0.01  # the two laws disagree there (measured 0.048 and 0.11 A^2)
         assert jump < 0.05 * raw  # with the transfer the first step moves < 5 % of that
+
+
+def test_position_only_measurement_still_compensates():
+    """estimator.measurement = "position": a lumped f3 from the encoder alone still beats SFC."""
+    p = params.with_values(P, {"estimator.measurement": "position",
+                               "reference.frequency_hz": 0.1})  # fmt: skip
+    errs = {}
+    for comp in (False, True):
+        q = params.with_values(p, {"controller.compensation": comp})
+        loop = ClosedLoop(q, SimulatedPlant(q), steady=True)
+        e = [abs(r.y - r.r) for r, _ in (loop.step() for _ in range(int(30 / TS)))]
+        errs[comp] = float(np.mean(e[int(10 / TS) :]))  # after the 10 s warm-up period
+    assert errs[True] < 0.5 * errs[False]  # measured about 0.5 vs 3.9 mm at 1/10 Hz
