@@ -66,6 +66,13 @@ def fig_tracking(rows, traces, path: Path, title_of) -> Path:
     return path
 
 
+TRACKING_FIGURES = {  # experiment: (file, panel title)
+    "table2": ("fig7_tracking_frequencies.png", lambda r: _label(r["frequency_hz"])),
+    "table3": ("fig9_tracking_loads.png", lambda r: f"{r['load_kg']:g} kg"),
+    "track": ("track.png", lambda r: f"{_label(r['frequency_hz'])}, {r['load_kg']:g} kg"),
+}
+
+
 def write_all(out: Path, result: dict, traces: dict) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -73,31 +80,8 @@ def write_all(out: Path, result: dict, traces: dict) -> list[Path]:
         rows, tr = result["table1"]["rows"], traces["table1"]
         paths.append(fig_openloop(rows, tr, out / "fig5_model_vs_measurement.png", False))
         paths.append(fig_openloop(rows, tr, out / "fig6_active_estimation.png", True))
-    if "table2" in result:
-        paths.append(
-            fig_tracking(
-                result["table2"]["rows"],
-                traces["table2"],
-                out / "fig7_tracking_frequencies.png",
-                lambda r: _label(r["frequency_hz"]),
-            )
-        )
-    if "table3" in result:
-        paths.append(
-            fig_tracking(
-                result["table3"]["rows"],
-                traces["table3"],
-                out / "fig9_tracking_loads.png",
-                lambda r: f"{r['load_kg']:g} kg",
-            )
-        )
-    if "track" in result:
-        paths.append(
-            fig_tracking(
-                result["track"]["rows"],
-                traces["track"],
-                out / "track.png",
-                lambda r: f"{_label(r['frequency_hz'])}, {r['load_kg']:g} kg",
-            )
-        )
+    for name, (file, title_of) in TRACKING_FIGURES.items():
+        if name in result:
+            rows = result[name]["rows"]
+            paths.append(fig_tracking(rows, traces[name], out / file, title_of))
     return paths
