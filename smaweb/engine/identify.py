@@ -1,0 +1,356 @@
+"""Identification of the nominal model from a recording, in the paper's two phases (Sec. IV-A).
+
+Cost (18): Err_est = sum (x - x_est)^2 over the samples, x measured by the encoder, x_est the
+nominal model (1)-(5) simulated from rest with the recorded current. Levenberg-Marquardt
+(``scipy.optimize.least_squares(method="lm")``) minimises it first over the static parameters
+(As, Af, Ms, Mf, hc) on the triangle band, then over the dynamic ones (cp, c, I) on the sines.
+Confidence intervals come from the Jacobian at the optimum: cov = s^2 (J^T J)^-1.
+
+Identifiability (measured, see ``joint_check`` and tests/test_identify.py): position and current
+alone fix the thermal parameters only up to one common scale. (2) and (3) are unchanged when hc
+and cp grow by a factor k and every transformation temperature moves towards ambient,
+T - T_amb -> (T - T_amb) / k: x1 shrinks by k, xi(t) and so d(t) stay the same (``rescaled``).
+So one thermal parameter must come from outside the data. The fit holds hc at its start value
+(``--config``/``--set nominal.hc_w_m2k``): phase 1 fits (As, Af, Ms, Mf) and phase 2 (cp, c, I).
+Holding cp instead and fitting hc in phase 1 was tried: phase 1 then sets the thermal time
+constant from the slow triangle alone, with c and I still wrong, and the alternation diverged.
+c and I are identifiable when the sines cool the wire into martensite, where K(xi)/c is slow
+(about 0.7 1/s) and the position moves most (hence ``excite.sine_min_a = 0``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import modelsim, sma
+from .excite import (
+    PHASE_DYNAMIC,
+    PHASE_STATIC,
+    Recording,
+    RecordingError,
+    excite_main,  # noqa: F401  (the CLI's entry point lives with the signal)
+    read_recording,
+)
+from .excite import segments as excite_segments
+from .params import Nominal, Params
+
+# The paper's symbols -> nominal.* keys.
+FIELDS = {"As": "as_c", "Af": "af_c", "Ms": "ms_c", "Mf": "mf_c", "hc": "hc_w_m2k",
+          "cp": "cp_j_kgk", "c": "c_ns_m", "I": "inertia_kg"}  # fmt: skip
+UNITS = {"As": "degC", "Af": "degC", "Ms": "degC", "Mf": "degC", "hc": "W/(m^2 K)",
+         "cp": "J/(kg K)", "c": "N s/m", "I": "kg"}  # fmt: skip
+STATIC, DYNAMIC = ("As", "Af", "Ms", "Mf", "hc"), ("cp", "c", "I")
+Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+REL_STEP = 1e-6  # forward-difference step on the scaled parameters theta = value / start
+
+
+def with_fit(n: Nominal, values: dict[str, float]) -> Nominal:
+    return dataclasses.replace(n, **{FIELDS[k]: float(v) for k, v in values.items()})
+
+
+def ordered(n: Nominal) -> bool:
+    """(3) needs As < Af and Mf < Ms; positive hc, cp, c, I."""
+    pos = min(n.hc_w_m2k, n.cp_j_kgk, n.c_ns_m, n.inertia_kg) > 0
+    return n.as_c < n.af_c and n.mf_c < n.ms_c and pos
+
+
+def simulate(n: Nominal, u: np.ndarray, ts: float, n_sub: int) -> np.ndarray:
+    """x_est of (18): the nominal model's position (m) at the sample times, from rest."""
+    return modelsim.positions(u, sma.nominal_wire(n), ts, n_sub)
+
+
+class Coordinates:
+    """The fitted coordinates z = value / |start| (1 at the start) and the values they stand for."""
+
+    def __init__(self, n: Nominal, names):
+        self.n, self.names = n, tuple(names)
+        self.scale = np.array([abs(getattr(n, FIELDS[k])) or 1.0 for k in self.names])
+        self.z0 = np.array([getattr(n, FIELDS[k]) for k in self.names]) / self.scale
+
+    def values(self, z) -> dict[str, float]:
+        return dict(zip(self.names, np.asarray(z, dtype=float) * self.scale, strict=True))
+
+    def nominal(self, z) -> Nominal:
+        return with_fit(self.n, self.values(z))
+
+
+class Problem:
+    """Residuals x_est - x of (18) on a subset of samples, as a function of coordinates z."""
+
+    def __init__(self, rec: Recording, n: Nominal, names, mask, n_sub: int, upto: int):
+        self.rec, self.coords, self.n_sub = rec, Coordinates(n, names), n_sub
+        self.mask = mask & np.isfinite(rec.position)
+        self.upto = upto  # simulate samples [0, upto): no further than the residuals need
+        self.sims = 0
+
+    def residuals(self, z) -> np.ndarray:
+        n = self.coords.nominal(z)
+        m = self.mask[: self.upto]
+        if not ordered(n):  # outside the model's domain: a large, flat cost LM steps back from
+            return np.full(int(m.sum()), 1.0)
+        self.sims += 1
+        d = simulate(n, self.rec.u[: self.upto], self.rec.ts, self.n_sub)
+        return d[m] - self.rec.position[: self.upto][m]
+
+    def jacobian(self, z, r0=None) -> np.ndarray:
+        """Forward differences in z, one simulation per coordinate."""
+        z = np.asarray(z, dtype=float)
+        r0 = self.residuals(z) if r0 is None else r0
+        J = np.empty((r0.size, z.size))
+        for j in range(z.size):
+            t = z.copy()
+            t[j] += REL_STEP
+            J[:, j] = (self.residuals(t) - r0) / REL_STEP
+        return J
+
+
+@dataclass
+class PhaseResult:
+    label: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    ci_half: np.ndarray  # half-width of the 95 % interval, same units as values
+    iterations: int
+    sims: int
+    rms_m: float
+    status: str
+
+
+def covariance(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """cov = s^2 (J^T J)^-1, s^2 = r^T r / (m - n): the Gauss-Newton covariance at the optimum."""
+    m, k = J.shape
+    s2 = float(r @ r) / max(m - k, 1)
+    return s2 * np.linalg.pinv(J.T @ J)
+
+
+def fit_phase(prob: Problem, label: str, log=print, max_nfev: int = 60) -> PhaseResult:
+    """Levenberg-Marquardt on (18) over the problem's coordinates; a progress line per iteration."""
+    last: dict[str, np.ndarray] = {}
+    it = [0]
+
+    def fun(z):
+        last["z"], last["r"] = np.array(z), prob.residuals(z)
+        return last["r"]
+
+    def jac(z):  # MINPACK's lmder asks once per iteration, right after fun at the same z
+        r0 = last["r"] if np.array_equal(last.get("z"), z) else prob.residuals(z)
+        it[0] += 1
+        cost = float(r0 @ r0)
+        log(f"  {label}: iteration {it[0]:2d}, Err_est (18) = {cost:.6g} m^2, "
+            f"rms {1e6 * math.sqrt(cost / r0.size):.3f} um, {prob.sims} simulations")  # fmt: skip
+        return prob.jacobian(z, r0)
+
+    res = least_squares(fun, prob.coords.z0, jac=jac, method="lm", max_nfev=max_nfev,
+                        ftol=1e-7, xtol=1e-7)  # fmt: skip
+    scale = prob.coords.scale
+    cov = covariance(res.jac, res.fun) * np.outer(scale, scale)  # z -> values
+    v = prob.coords.values(res.x)
+    return PhaseResult(
+        label=label, names=prob.coords.names, values=np.array([v[k] for k in prob.coords.names]),
+        ci_half=Z95 * np.sqrt(np.maximum(np.diag(cov), 0.0)),
+        iterations=it[0], sims=prob.sims, rms_m=float(np.sqrt(np.mean(res.fun**2))),
+        status=res.message,
+    )  # fmt: skip
+
+
+def phase_masks(rec: Recording, p: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of the triangle (phase 1) and of the sines (phase 2)."""
+    if rec.phase is not None:
+        return rec.phase == PHASE_STATIC, rec.phase == PHASE_DYNAMIC
+    t_tri = excite_segments(p.excite)[0].duration_s  # no phase column: split by the excite keys
+    return rec.t < t_tri - 0.5 * rec.ts, rec.t >= t_tri - 0.5 * rec.ts
+
+
+def band_labels(rec: Recording, p: Params) -> list[tuple[str, np.ndarray]]:
+    """(label, mask) per frequency band, in the order played."""
+    if rec.band_hz is None:
+        return [("all", np.ones(rec.n, dtype=bool))]
+    out = []
+    for f in dict.fromkeys(rec.band_hz.tolist()):
+        out.append((f"1/{1.0 / f:.4g} Hz" if f > 0 else "0 Hz", rec.band_hz == f))
+    return out
+
+
+def err_model(rec: Recording, d: np.ndarray, bands) -> dict[str, float]:
+    """Err_model (20) per band: mean |x_model - x_actual|, in m."""
+    ok = np.isfinite(rec.position)
+    return {k: float(np.mean(np.abs(d[m & ok] - rec.position[m & ok]))) for k, m in bands}
+
+
+@dataclass
+class Identification:
+    start: Nominal
+    result: Nominal
+    phases: list[PhaseResult]
+    rounds: int
+    err_start: dict[str, float]  # Err_model (20) per band of the start model, m
+    err_fit: dict[str, float]  # ... of the identified model, m
+    joint: dict[str, object]
+    wall_s: float
+
+    def values(self) -> dict[str, float]:
+        return {k: getattr(self.result, FIELDS[k]) for k in FIELDS}
+
+    def ci(self) -> dict[str, tuple[float, float] | None]:
+        """95 % interval of each parameter from the last phase that fitted it (None: held)."""
+        out: dict[str, tuple[float, float] | None] = dict.fromkeys(FIELDS)
+        for ph in self.phases:
+            for k, v, h in zip(ph.names, ph.values, ph.ci_half, strict=True):
+                out[k] = (float(v - h), float(v + h))
+        return out
+
+
+HELD = "hc"  # the one thermal parameter taken from outside the data (module docstring)
+
+
+def rescaled(n: Nominal, k: float) -> Nominal:
+    """The member of the temperature-scale family with hc and cp times k: the same d(t)."""
+    T0 = n.ambient_c
+    return dataclasses.replace(
+        n, hc_w_m2k=n.hc_w_m2k * k, cp_j_kgk=n.cp_j_kgk * k,
+        as_c=T0 + (n.as_c - T0) / k, af_c=T0 + (n.af_c - T0) / k,
+        ms_c=T0 + (n.ms_c - T0) / k, mf_c=T0 + (n.mf_c - T0) / k,
+    )  # fmt: skip
+
+
+def identify(rec: Recording, p: Params, *, rounds: int = 6, tol: float = 1e-5,
+             log=print) -> Identification:  # fmt: skip
+    """The paper's two phases with hc held at its start value (see the module docstring).
+
+    Phase 1 fits (As, Af, Ms, Mf) on the triangle with cp, c, I held; phase 2 fits (cp, c, I)
+    on the sines with the static ones held. Each phase holds what the other fits, so the pair
+    is repeated (block coordinate descent) until no parameter moves by more than ``tol``
+    relative, at most ``rounds`` times.
+    """
+    wall = time.perf_counter()
+    n_sub = p.plant.substeps
+    m1, m2 = phase_masks(rec, p)
+    if not m1.any() or not m2.any():
+        raise RecordingError("the recording needs both the triangle (phase 1) and the sines")
+    upto1 = int(np.flatnonzero(m1)[-1]) + 1
+    plan = (([k for k in STATIC if k != HELD], m1, upto1, "phase 1 (static, triangle)"),
+            ([k for k in DYNAMIC if k != HELD], m2, rec.n, "phase 2 (dynamic, sines)"))  # fmt: skip
+    n, phases = p.nominal, []
+    for r in range(1, rounds + 1):
+        before = np.array([getattr(n, FIELDS[k]) for k in FIELDS])
+        for names, mask, upto, what in plan:
+            ph = fit_phase(Problem(rec, n, names, mask, n_sub, upto), f"{what} round {r}", log)
+            n = with_fit(n, dict(zip(names, ph.values, strict=True)))
+            phases.append(ph)
+        after = np.array([getattr(n, FIELDS[k]) for k in FIELDS])
+        if np.max(np.abs(after / before - 1.0)) < tol:
+            break
+    bands = band_labels(rec, p)
+    err_start = err_model(rec, simulate(p.nominal, rec.u, rec.ts, n_sub), bands)
+    err_fit = err_model(rec, simulate(n, rec.u, rec.ts, n_sub), bands)
+    joint = joint_check(rec, n, n_sub)
+    final = phases[-len(plan) :]  # the last round's phases hold the values returned
+    return Identification(p.nominal, n, final, r, err_start, err_fit, joint,
+                          time.perf_counter() - wall)  # fmt: skip
+
+
+def joint_check(rec: Recording, n: Nominal, n_sub: int) -> dict[str, object]:
+    """Identifiability of all eight together: the Jacobian's weakest direction and joint CIs.
+
+    J is taken on all samples in relative parameters (value / identified value), so a singular
+    value s means that a 1 % move along its direction changes the position by 0.01 s / sqrt(m)
+    rms; compare with the noise.
+    """
+    names = tuple(FIELDS)
+    prob = Problem(rec, n, names, np.ones(rec.n, dtype=bool), n_sub, rec.n)
+    z = np.ones(len(names))
+    r = prob.residuals(z)
+    J = prob.jacobian(z, r)
+    _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    v = Vt[-1] * np.sign(Vt[-1][np.argmax(np.abs(Vt[-1]))])
+    s2 = float(r @ r) / max(r.size - len(names), 1)
+    half = Z95 * np.sqrt(s2 * np.sum((Vt.T / s) ** 2, axis=1)) * prob.coords.scale
+    return {
+        "weakest_direction": dict(zip(names, (round(float(x), 4) for x in v), strict=True)),
+        "weakest_rms_m_per_pct": float(0.01 * s[-1] / math.sqrt(r.size)),
+        "strongest_rms_m_per_pct": float(0.01 * s[0] / math.sqrt(r.size)),
+        "noise_rms_m": float(math.sqrt(s2)),
+        "ci_half": dict(zip(names, (float(h) for h in half), strict=True)),
+    }
+
+
+def report_lines(res: Identification) -> list[str]:
+    """The printed result: each parameter with its 95 % interval, Err_model per band."""
+    ci, v = res.ci(), res.values()
+    out = [f"{'param':<6}{'unit':<11}{'start':>11}{'identified':>13}   95 % interval"]
+    for k in FIELDS:
+        iv = "held: not identifiable from position and current (temperature scale)"
+        if ci[k] is not None:
+            iv = f"[{ci[k][0]:.6g}, {ci[k][1]:.6g}]"
+        out.append(f"{k:<6}{UNITS[k]:<11}{getattr(res.start, FIELDS[k]):>11.6g}"
+                   f"{v[k]:>13.6g}   {iv}")  # fmt: skip
+    out.append(f"Err_model (20) per band, mm: {'start':>10} {'identified':>11}")
+    for band, e in res.err_fit.items():
+        out.append(f"  {band:<27}{1e3 * res.err_start[band]:>11.4f} {1e3 * e:>11.4f}")
+    j = res.joint
+    w = ", ".join(f"{k} {x:+.2f}" for k, x in j["weakest_direction"].items() if abs(x) > 0.01)
+    out.append(f"joint Jacobian of all eight: weakest direction ({w}) moves the position by "
+               f"{j['weakest_rms_m_per_pct']:.2g} m rms per 1 % (noise {j['noise_rms_m']:.2g} m, "
+               f"strongest direction {j['strongest_rms_m_per_pct']:.2g} m)")  # fmt: skip
+    sims = sum(ph.sims for ph in res.phases)
+    out.append(f"{res.rounds} rounds of the two phases; last round {sims} simulations; "
+               f"{res.wall_s:.1f} s")  # fmt: skip
+    return out
+
+
+def to_json(res: Identification, recording: str) -> dict:
+    ci, v = res.ci(), res.values()
+    out: dict = {}
+    for k in FIELDS:
+        lo, hi = ci[k] if ci[k] is not None else (None, None)
+        out[k] = {"value": v[k], "ci_low": lo, "ci_high": hi, "unit": UNITS[k],
+                  "start": getattr(res.start, FIELDS[k]), "held": ci[k] is None}  # fmt: skip
+    out["Err_model"] = {b: {"start_m": res.err_start[b], "identified_m": e}
+                        for b, e in res.err_fit.items()}  # fmt: skip
+    out["confidence"] = 0.95
+    out["held"] = HELD
+    out["joint"] = res.joint
+    out["rounds"] = res.rounds
+    out["wall_s"] = res.wall_s
+    out["recording"] = recording
+    return out
+
+
+def to_toml(res: Identification, recording: str) -> str:
+    """A [nominal] table that ``--config`` accepts: every nominal key, identified or as used."""
+    lines = [f"# smaweb identify {recording}: the nominal model fitted by (18), two phases",
+             f"# {HELD} held at its start value (temperature scale, see smaweb/engine/identify.py)",
+             "[nominal]"]  # fmt: skip
+    for f in dataclasses.fields(Nominal):
+        value = getattr(res.result, f.name)
+        tag = [k for k, name in FIELDS.items() if name == f.name]
+        note = f"  # {tag[0]}, identified" if tag and tag[0] != HELD else ""
+        lines.append(f"{f.name} = {value!r}{note}")
+    return "\n".join(lines) + "\n"
+
+
+def identify_main(args, p: Params) -> int:
+    """``smaweb identify RECORDING.csv [--json PATH] [--toml PATH]``."""
+    try:
+        rec = read_recording(args.recording)
+        print(f"smaweb identify {args.recording}: {rec.n} samples at {1e3 * rec.ts:g} ms, "
+              f"{rec.n * rec.ts:.0f} s; start: the nominal model of the parameters")  # fmt: skip
+        res = identify(rec, p, log=lambda line: print(line, flush=True))
+    except RecordingError as e:
+        print(f"smaweb identify: {e}", file=sys.stderr)
+        return 2
+    print("\n".join(report_lines(res)))
+    if args.json:
+        Path(args.json).write_text(json.dumps(to_json(res, args.recording), indent=2) + "\n")
+    if args.toml:
+        Path(args.toml).write_text(to_toml(res, args.recording))
+    return 0

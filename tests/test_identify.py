@@ -1,0 +1,186 @@
+"""Excitation (Fig. 4) and two-phase identification by (18): issue 5, item 3.
+
+The recordings are simulated with ``--plant nominal`` (the nominal model is the plant, no
+mismatch) from known parameters, with the default sensor noise (12-bit encoder quantisation and
+5 um noise, ``params.Plant``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from smaweb.__main__ import main
+from smaweb.engine import excite, identify, modelsim, params, plant, sma
+from smaweb.engine.excite import RecordingError, read_recording
+
+# The known parameters of the simulated wire: each fitted one 2-10 % away from the start values
+# (params.Nominal's defaults, the paper's identified values of Sec. IV-A), both signs.
+TRUTH = {"As": 88.0, "Af": 139.0, "Ms": 62.0, "Mf": 44.0, "hc": 21.0, "cp": 110.0, "c": 92.0,
+         "I": 0.54}  # fmt: skip
+TOL = 0.03  # the issue's target: each parameter within 3 %
+ERR_TOL = 1.10  # the issue's target: validation Err_model within 10 % of the true model's
+
+
+def sets(values: dict[str, float]) -> list[str]:
+    out = []
+    for k, v in values.items():
+        out += ["--set", f"nominal.{identify.FIELDS[k]}={v}"]
+    return out
+
+
+def true_params() -> params.Params:
+    return params.load(None, [a for a in sets(TRUTH) if a != "--set"])
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    d = tmp_path_factory.mktemp("identify")
+    fit, val = d / "fit.csv", d / "validation.csv"
+    for path, seed in ((fit, 1), (val, 2)):  # the validation run has fresh noise (seed)
+        argv = ["excite", "--plant", "nominal", "--out", str(path), "--seed", str(seed)]
+        assert main(argv + sets(TRUTH)) == 0
+    return d, fit, val
+
+
+def run_identify(d, fit, name: str, start: list[str]):
+    j, t = d / f"{name}.json", d / f"{name}.toml"
+    assert main(["identify", str(fit), "--json", str(j), "--toml", str(t)] + start) == 0
+    return json.loads(j.read_text()), params.load(t)
+
+
+@pytest.fixture(scope="module")
+def known_hc(recordings):
+    """Start from the paper's values, except the held hc, which is given its true value."""
+    d, fit, _ = recordings
+    return run_identify(d, fit, "known_hc", sets({"hc": TRUTH["hc"]}))
+
+
+@pytest.fixture(scope="module")
+def paper_hc(recordings):
+    """Start from the paper's values for all eight, hc included (19.815 vs the true 21)."""
+    d, fit, _ = recordings
+    return run_identify(d, fit, "paper_hc", [])
+
+
+def validation_err(rec, n: params.Nominal) -> dict[str, float]:
+    p = params.Params()
+    d = identify.simulate(n, rec.u, rec.ts, p.plant.substeps)
+    return identify.err_model(rec, d, identify.band_labels(rec, p))
+
+
+def test_recovers_every_parameter_within_3_percent_given_hc(known_hc):
+    out, _ = known_hc
+    for k, v in TRUTH.items():
+        assert out[k]["value"] == pytest.approx(v, rel=TOL), k
+        if k != identify.HELD:  # the 95 % interval is finite and holds the value
+            assert out[k]["ci_low"] <= out[k]["value"] <= out[k]["ci_high"]
+    assert out[identify.HELD]["held"] and out[identify.HELD]["ci_low"] is None
+
+
+def test_validation_err_model_within_10_percent_of_true_model(recordings, known_hc, paper_hc):
+    _, _, val = recordings
+    rec = read_recording(val)
+    err_true = validation_err(rec, true_params().nominal)
+    for _, p_fit in (known_hc, paper_hc):
+        err_fit = validation_err(rec, p_fit.nominal)
+        for band, e in err_true.items():
+            assert err_fit[band] <= ERR_TOL * e, band
+
+
+def test_json_and_toml_outputs(known_hc):
+    out, p_fit = known_hc  # params.load accepted the TOML: it is a valid --config
+    assert set(identify.FIELDS) <= set(out)
+    assert set(out["Err_model"]) == {"1/800 Hz", "1/100 Hz", "1/50 Hz", "1/20 Hz", "1/10 Hz"}
+    for k, name in identify.FIELDS.items():
+        assert getattr(p_fit.nominal, name) == pytest.approx(out[k]["value"], rel=1e-12)
+
+
+def test_wrong_hc_gives_the_equivalent_model_of_the_temperature_scale_family(paper_hc):
+    """With hc started at the paper's 19.815 (true 21), the fit lands on the member of the
+    family ``identify.rescaled`` with k = 19.815 / 21: the temperatures are then 2.6-5 % off
+    and cp 5.6 % off, which no fit of position can tell from the truth (next test)."""
+    out, _ = paper_hc
+    k = out["hc"]["value"] / TRUTH["hc"]
+    n_true = true_params().nominal
+    member = identify.rescaled(n_true, k)
+    for name, field in identify.FIELDS.items():
+        assert out[name]["value"] == pytest.approx(getattr(member, field), rel=TOL), name
+    assert out["c"]["value"] == pytest.approx(TRUTH["c"], rel=TOL)  # c and I need no scale
+    assert out["I"]["value"] == pytest.approx(TRUTH["I"], rel=TOL)
+    w = out["joint"]["weakest_direction"]  # the joint Jacobian finds the same direction:
+    assert w["hc"] == pytest.approx(w["cp"], abs=0.02)  # hc and cp move together
+    assert all(w[t] < 0 for t in ("As", "Af", "Ms", "Mf"))  # temperatures towards ambient
+    # ... and it moves the position far less than the noise (1e-9 m vs 6.6e-6 m, measured)
+    assert out["joint"]["weakest_rms_m_per_pct"] < 1e-3 * out["joint"]["noise_rms_m"]
+
+
+def test_temperature_scale_symmetry_is_exact():
+    """hc, cp times k and T - T_amb over k: the same position to rounding (1e-12 of 70 mm)."""
+    p = params.Params()
+    t, i, _, _ = excite.signal(p.excite, p.loop.ts_s)
+    u = i * i
+    d0 = identify.simulate(p.nominal, u, p.loop.ts_s, 5)
+    d1 = identify.simulate(identify.rescaled(p.nominal, 1.08), u, p.loop.ts_s, 5)
+    assert np.max(np.abs(d1 - d0)) < 1e-9  # m; the encoder step is 15 um
+
+
+def test_vectorised_model_matches_the_plant_step():
+    """modelsim.positions against plant.advance on the nominal wire, branch switches included."""
+    p = params.with_values(params.Params(), {"nominal.c_ns_m": 30.0})  # under-damped too
+    w = sma.nominal_wire(p.nominal)
+    ts, n_sub = p.loop.ts_s, p.plant.substeps
+    t = np.arange(8000) * ts
+    i = np.clip(0.16 + 0.16 * np.sin(2 * np.pi * t / 8.0), 0.0, 0.32)
+    u = i * i
+    s, ref = plant.rest_state(w), np.empty(t.size)
+    for k in range(t.size):
+        ref[k] = s.d
+        s = plant.advance(s, float(u[k]), ts, w, n_sub)
+    assert np.max(np.abs(modelsim.positions(u, w, ts, n_sub) - ref)) < 1e-12  # m, rounding
+
+
+def test_signal_is_fig4():
+    e = params.Excite()
+    t, i, band, phase = excite.signal(e, 0.005)
+    assert t[-1] + 0.005 == pytest.approx(800 + 200 + 200 + 100 + 100)  # s, the default keys
+    assert i[t == 400.0][0] == pytest.approx(e.triangle_max_a)  # triangle top at half period
+    assert list(dict.fromkeys(band.tolist())) == [1 / 800, 0.01, 0.02, 0.05, 0.1]  # Fig. 4
+    assert set(phase[t < 800]) == {1} and set(phase[t >= 800]) == {2}
+    assert i.min() >= 0 and i.max() <= 0.4  # within the 0.4 A cap (controller.u_max)
+
+
+def test_sidecar_is_complete(recordings):
+    _, fit, _ = recordings
+    meta = json.loads(fit.with_suffix(".json").read_text())
+    assert meta["seed"] == 1 and meta["samples"] == 280000  # 1400 s at 5 ms
+    assert {"version", "start_time", "params", "columns"} <= set(meta)
+    assert meta["params"]["nominal"]["as_c"] == TRUTH["As"]
+
+
+def test_malformed_recording_names_the_line(recordings, tmp_path, capsys):
+    _, fit, _ = recordings
+    lines = fit.read_text().splitlines()[:50]
+    bad = tmp_path / "truncated.csv"
+    bad.write_text("\n".join(lines[:40] + [lines[40][:12]]) + "\n")  # cut inside line 41
+    with pytest.raises(RecordingError, match="line 41"):
+        read_recording(bad)
+    fields = lines[20].split(",")
+    fields[3] = "1.2.3"  # position_m
+    bad.write_text("\n".join(lines[:20] + [",".join(fields)]) + "\n")
+    with pytest.raises(RecordingError, match="line 21.*not a number"):
+        read_recording(bad)
+    assert main(["identify", str(bad)]) == 2
+    assert "line 21" in capsys.readouterr().err
+
+
+def test_excite_checks_its_keys(tmp_path):
+    with pytest.raises(params.ParamError, match="excite.sine_min_a"):
+        excite.check(params.load(None, ["excite.sine_min_a=0.35"]))
+    p = params.load(None, ["excite.triangle_max_a=0.5", "controller.u_max=0.2"])
+    with pytest.raises(params.ParamError, match="current cap"):
+        excite.check(p)
+    assert dataclasses.asdict(params.Params())["excite"]["triangle_period_s"] == 800.0
