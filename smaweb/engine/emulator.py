@@ -307,8 +307,8 @@ class Emulator:
             return
         frame = self.frame_out(tel, now)
         f = self.active("delay", now)
-        if f:
-            self.delayed.append((now + f.value * 1e-3, frame))
+        if f or self.delayed:  # behind the held ones, so the order stays
+            self.delayed.append((now + (f.value * 1e-3 if f else 0.0), frame))
         elif not self.link.write(frame):
             self.lost += 1
 

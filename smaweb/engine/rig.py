@@ -58,6 +58,17 @@ class SerialRig:
     params : Params
         ``loop.ts_s`` (expected telemetry period), ``controller.u_max`` (host current cap, A^2),
         ``plant.pulley_radius_m`` (counts to metres), ``nominal.wire_length_m`` (position range).
+    baudrate : int
+        For a UART; USB CDC, sockets and ``loop://`` ignore it.
+    grace_s : float
+        How long past its due time (last arrival + Ts) a telemetry may come before it is late;
+        one period by default.
+    clock : callable
+        Monotonic seconds, for the deadlines and the round-trip times.
+
+    The link is read from ``state`` ("handshake", "connected", "fault", "reconnecting",
+    "closed"), ``reason`` (a sentence), ``stats()`` (a dict of both and every counter) and
+    ``events`` (the last 200 state changes with their wall time).
     """
 
     paced = True  # command() waits for the device: a loop around it needs no sleep of its own
@@ -67,7 +78,7 @@ class SerialRig:
         self.url, self.params, self.baudrate, self.clock = url, params, baudrate, clock
         self.ts_s = params.loop.ts_s
         self.u_max = params.controller.u_max
-        self.grace_s = 0.5 * self.ts_s if grace_s is None else grace_s
+        self.grace_s = self.ts_s if grace_s is None else grace_s
         self.position_limit_m = params.nominal.wire_length_m  # farther than the wire is long
         self.current_limit_a = 1.25 * math.sqrt(self.u_max)  # 25 % above what the host asks
         self.step_m = 2 * math.pi * params.plant.pulley_radius_m / 2**params.plant.encoder_bits
@@ -77,7 +88,7 @@ class SerialRig:
         self.rtt_s: collections.deque = collections.deque(maxlen=100_000)
         self.counters = dict.fromkeys(
             ("frames", "crc_errors", "framing_errors", "late", "missed", "out_of_range",
-             "reconnects", "commands", "write_errors", "write_timeouts", "not_ok_samples",
+             "reconnects", "stale", "commands", "write_errors", "write_timeouts", "not_ok_samples",
              "device_watchdog_trips", "device_overcurrent", "device_bad_frames"), 0,
         )  # fmt: skip
         self.parser = pr.FrameParser()
@@ -171,7 +182,7 @@ class SerialRig:
             return self.rtt_s[-1] if len(self.rtt_s) > n else None
 
     # ----- writing
-    def _write(self, frame: bytes) -> bool:
+    def _write(self, frame: bytes, count: str | None = None) -> bool:
         with self._wlock:
             ser = self._ser
             if ser is None or self.state not in ("connected", "fault"):
@@ -185,6 +196,8 @@ class SerialRig:
             except (serial.SerialException, OSError):
                 self.counters["write_errors"] += 1
                 return False
+            if count:
+                self.counters[count] += 1
             return True
 
     def _send(self, u: float) -> int | None:
@@ -193,8 +206,7 @@ class SerialRig:
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFFFF
             seq = self._seq
-        if self._write(pr.encode(pr.Command(seq, pr.ENABLE if ua else 0, ua))):
-            self.counters["commands"] += 1
+        if self._write(pr.encode(pr.Command(seq, pr.ENABLE if ua else 0, ua)), "commands"):
             return seq
         return None
 
@@ -323,8 +335,11 @@ class SerialRig:
     def _on_telemetry(self, tel: pr.Telemetry, now: float) -> None:
         with self._cv:
             s, c = self._session, self.counters
-            if s["seq"] is not None:
-                c["missed"] += max(((tel.seq - s["seq"]) & 0xFFFF) - 1, 0)
+            gap = None if s["seq"] is None else (tel.seq - s["seq"]) & 0xFFFF
+            if gap is not None and (gap == 0 or gap > 0x8000):
+                c["stale"] += 1  # a repeat or an older one overtaken: nothing new in it
+                return
+            c["missed"] += gap - 1 if gap else 0
             s["seq"] = tel.seq
             dt = self._dt(tel, now)
             pos, cur = tel.counts * self.step_m, tel.current_ua * 1e-6
