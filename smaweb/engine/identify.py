@@ -2,9 +2,10 @@
 
 Cost (18): Err_est = sum (x - x_est)^2 over the samples, x measured by the encoder, x_est the
 nominal model (1)-(5) simulated from rest with the recorded current. Levenberg-Marquardt
-(``scipy.optimize.least_squares(method="lm")``) minimises it first over the static parameters
-(As, Af, Ms, Mf, hc) on the triangle band, then over the dynamic ones (cp, c, I) on the sines.
-Confidence intervals come from the Jacobian at the optimum: cov = s^2 (J^T J)^-1.
+(``scipy.optimize.least_squares(method="lm")``) minimises it as the paper does, first over the
+static parameters on the triangle band, then over the dynamic ones (cp, c, I) on the sines; the
+paper's static set is (As, Af, Ms, Mf, hc), here without hc (next paragraph). Confidence
+intervals come from each phase's Jacobian at the optimum: cov = s^2 (J^T J)^-1.
 
 Identifiability (measured, see ``joint_check`` and tests/test_identify.py): position and current
 alone fix the thermal parameters only up to one common scale. (2) and (3) are unchanged when hc
