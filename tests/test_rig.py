@@ -259,3 +259,41 @@ def test_serial_rig_over_tcp_and_loop(procs):
         assert lo.stats()["commands"] == 0
     finally:
         lo.close()
+
+
+def test_sigterm_ends_the_run_with_u_zero_sent(procs, tmp_path):
+    log = tmp_path / "emu.csv"
+    _, url = procs.emulator(tmp_path / "rig", "--log", str(log))
+    run = procs.run(url, 60.0, tmp_path)
+    wait_for_commands(log, 400)  # 2 s of closed loop, heating from rest towards the reference
+    run.send_signal(signal.SIGTERM)
+    out, _, _ = finish(run, tmp_path, 20)
+    assert out["stopped_by"] == "SIGTERM" and out["periods"] < 60.0 / TS
+    time.sleep(0.1)  # 20 periods: the emulator logs what arrived
+    with open(log) as f:
+        emu = list(csv.DictReader(f))
+    cmds = [r for r in emu if r["kind"] == "cmd"]
+    assert any(int(r["current_ua"]) > 0 for r in cmds)  # the loop did drive the wire
+    assert int(cmds[-1]["current_ua"]) == 0  # ... and the last word of the host was u = 0
+    last = next(i for i, r in enumerate(emu) if r is cmds[-1])
+    tel = [r for r in emu[last:] if r["kind"] == "tel"][:5]
+    # the current went off by the host's command, before any watchdog (50 ms = 10 periods)
+    assert tel and all(int(r["current_ua"]) == 0 and int(r["status"]) & pr.ST_WATCHDOG == 0
+                       for r in tel)  # fmt: skip
+
+
+def test_run_on_the_embedded_simulation(tmp_path, procs):
+    out, _, rows = finish(procs.run("sim", 1.0, tmp_path), tmp_path, 60)
+    row = out["rows"][0]
+    fields = {
+        "frequency_hz",
+        "load_kg",
+        "err_sfc_mm",
+        "err_amsfc_mm",
+        "reduction_pct",
+        "saturation_sfc_pct",
+        "saturation_amsfc_pct",
+    }  # smaweb experiment track's row
+    assert fields <= set(row)
+    assert len(rows) == out["periods"] == 200  # 1 s at Ts = 5 ms
+    assert "link" not in out and out["safe_state"] == []
