@@ -218,7 +218,7 @@ class SerialRig:
             while self._rx is None or self._rx.n == self._taken:
                 now = self.clock()
                 if up and self.state not in ("connected", "fault"):  # lost: no need to wait
-                    self._deadline = now + self.ts_s + self.grace_s
+                    self._deadline = now + self.ts_s
                     return
                 if now >= self._deadline:
                     break

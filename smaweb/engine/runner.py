@@ -68,10 +68,12 @@ class Rec(NamedTuple):
     f3: float
     ok: bool
     saturated: bool
+    compute: float  # the step's duration, s (on a rig it includes the wait for telemetry)
 
 
 def run_engine(p: Params, plant, n_steps: int, stop: Stop) -> tuple[list, dict]:
-    """n_steps periods through the real-time Engine; rows (wall, Rec, tel_seq, cmd_seq, state).
+    """n_steps periods through the real-time Engine; rows (wall, Rec, tel_seq, cmd_seq, state),
+    ``wall`` being the wall-clock time (``time.time``) at which the step began: its sample.
 
     A paced plant (the rig) sets the rate itself, so the engine is given a sleep that returns
     at once; the simulation sleeps to the engine's absolute deadlines.
@@ -87,7 +89,7 @@ def run_engine(p: Params, plant, n_steps: int, stop: Stop) -> tuple[list, dict]:
             rec = Rec(*(row[i] for i in ix))
             rows.append(
                 (
-                    time.time(),
+                    time.time() - rec.compute,  # the wall time at which the step began
                     rec,
                     getattr(plant, "tel_seq", len(rows)),
                     getattr(plant, "cmd_seq", len(rows)),
