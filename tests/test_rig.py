@@ -297,3 +297,28 @@ def test_run_on_the_embedded_simulation(tmp_path, procs):
     assert fields <= set(row)
     assert len(rows) == out["periods"] == 200  # 1 s at Ts = 5 ms
     assert "link" not in out and out["safe_state"] == []
+
+
+def test_a_dropped_link_and_a_stalled_device_are_ridden_out(procs, tmp_path):
+    faults = ("drop:0.5:0.3", "stall:1.5:0.8")  # s from the HELLO; the stall outlasts SILENCE_S
+    _, url = procs.emulator(tmp_path / "rig", *[a for f in faults for a in ("--fault", f)])
+    p = params.Params()
+    rig = SerialRig(url, p)
+    try:
+        assert rig.wait_state("connected", 10.0)
+        cl = ClosedLoop(p, rig)
+        seen, recs = set(), []
+        end = time.monotonic() + 3.5  # the faults are over by 2.3 s, then 1.2 s to come back
+        while time.monotonic() < end:
+            recs.append(cl.step()[0])
+            seen.add(rig.state)
+        s = rig.stats()
+    finally:
+        rig.close()
+    assert {"connected", "reconnecting", "fault"} <= seen
+    # one reconnection after the drop (a hang-up), one after the stall (0.8 s of silence is
+    # more than SILENCE_S = 0.5 s, so the host re-opens the port and runs the handshake again)
+    assert s["reconnects"] >= 2 and s["late"] >= 1
+    assert all(r.u == 0.0 for r in recs if not r.ok)  # no valid sample: u = 0, every period
+    # and at the end samples flow again: most of the last 100 periods (0.5 s) bring one
+    assert sum(r.ok for r in recs[-100:]) > 50
