@@ -133,6 +133,7 @@ def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
     assert "safe state u = 0" in err and "reconnecting" in err
     # "restarting it reconnects without user action": the link came back and samples flowed
     assert out["link"]["reconnects"] >= 1 and e["recovered"]
+    assert out["link"]["state"] in ("connected", "fault")  # up at the end ("fault": one late)
     after = [r for r in rows if float(r["wall"]) > killed + 1.0 and r["ok"] == "1"]
     assert len(after) > 100  # of the 5 s left after the restart, at least 0.5 s of samples
 

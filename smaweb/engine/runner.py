@@ -178,7 +178,8 @@ def _clean(x):
     return x
 
 
-def report(rows: list, p: Params, plant, wall_s: float, stop: Stop, engine: dict) -> dict:
+def report(rows: list, p: Params, plant, wall_s: float, stop: Stop, engine: dict,
+           link: dict | None) -> dict:  # fmt: skip
     records = [r[1] for r in rows]
     run = {
         "rig": getattr(plant, "url", "sim"),
@@ -190,8 +191,8 @@ def report(rows: list, p: Params, plant, wall_s: float, stop: Stop, engine: dict
         "safe_state": safe_episodes(rows),
         "engine": engine,
     }
-    if hasattr(plant, "stats"):
-        run["link"] = plant.stats()
+    if link is not None:
+        run["link"] = link  # as the run ended, before the port was closed
         run["events"] = list(plant.events)
     return {"run": _clean(run)}
 
@@ -225,12 +226,14 @@ def main(args, params: Params) -> int:
               "state until it is", file=sys.stderr)  # fmt: skip
     n = max(1, round(args.duration / params.loop.ts_s))
     t0 = time.monotonic()
+    link = None
     try:
         rows, engine = run_engine(params, plant, n, stop)
     finally:
         if hasattr(plant, "close"):
+            link = plant.stats()
             plant.close()  # u = 0 to the rig, then the port closed
-    out = report(rows, params, plant, time.monotonic() - t0, stop, engine)
+    out = report(rows, params, plant, time.monotonic() - t0, stop, engine, link)
     say(out["run"])
     if getattr(args, "record", None):
         write_record(args.record, rows)
