@@ -172,7 +172,7 @@ class Dashboard:
                 self.charts.update(snap)
                 T = snap["T_true"][-1] if np.isfinite(snap["T_true"][-1]) else snap["T_model"][-1]
                 self.testbed.update(float(snap["y"][-1]), float(T), p.plant.load_kg,
-                                    p.plant.ambient_c, p.controller.cutoff_c)  # fmt: skip
+                                    p.plant.ambient_c)  # fmt: skip
             if self.frames % SLOW_EVERY == 0:
                 self._slow(snap, window)
         self.frames += 1
@@ -214,9 +214,9 @@ def open_plant(args, p: params_mod.Params):
     url = getattr(args, "rig", "sim") or "sim"
     if url == "sim":
         return SimulatedPlant(p)
-    from .engine import rig  # written with the rig issue; imported only when asked for
+    from .engine.rig import SerialRig  # pyserial, imported only when a rig is asked for
 
-    return rig.open_rig(url, p)
+    return SerialRig(url, p)
 
 
 def csv_recorder(path: str):
@@ -242,7 +242,9 @@ def main(args, p: params_mod.Params) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     sys.setswitchinterval(5e-4)  # the engine thread waits at most 0.5 ms for the GIL
-    engine = Engine(p, open_plant(args, p))
+    plant_ = open_plant(args, p)
+    paced = getattr(plant_, "paced", False)  # the rig's command() waits for the device clock
+    engine = Engine(p, plant_, sleep_fn=(lambda s: None) if paced else time.sleep)
     record = csv_recorder(args.record) if getattr(args, "record", None) else None
     if record is not None:
         engine.add_listener(record[0])
@@ -265,5 +267,7 @@ def main(args, p: params_mod.Params) -> int:
     finally:
         engine.stop()
         dash.close()
+        if hasattr(plant_, "close"):
+            plant_.close()
         if record is not None:
             record[1].close()

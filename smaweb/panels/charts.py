@@ -102,7 +102,7 @@ def _make_chart(gui, title: str, unit: str, series: tuple[Series, ...]):
         spec.append(up.Series(label=label, stroke=color, width=1.5, **extra))
     empty = tuple(np.zeros(2) for _ in spec)
     return gui.add_uplot(
-        empty, tuple(spec), title=title, height=175,
+        empty, tuple(spec), title=title, height=165,
         scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
         axes=(up.Axis(label="time (s)"), up.Axis(label=unit)),
         legend=up.Legend(show=True),
@@ -142,5 +142,5 @@ def build(ctx: Context, width: float = 640.0) -> ChartsPanel:
         readouts = gui.add_markdown("waiting for data")
     panel.dock_right()
     panel.set_width(width)
-    top.dock_above(panel)
+    top.float(x=-12, y=12, width=330, height=205)  # over the 3D view's empty top right
     return ChartsPanel(panel, readouts, charts)

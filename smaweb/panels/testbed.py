@@ -1,6 +1,6 @@
 """The 3D testbed: a wire from a clamp over the pulley, the load hanging from it.
 
-The wire's colour follows its temperature (blue at ambient, red at the cut-off), the load moves
+The wire's colour follows its temperature (blue at ambient, red at 110 °C and above), the load moves
 with the measured position and its size follows the chosen mass. Scene units are metres.
 """
 
@@ -38,7 +38,7 @@ class Testbed:
     label: object
     last: tuple = ()
 
-    def update(self, y_m: float, T_c: float, load_kg: float, t_amb: float, t_hot: float) -> None:
+    def update(self, y_m: float, T_c: float, load_kg: float, t_amb: float, t_hot: float = 110.0):
         """Move the load to position ``y_m`` (up is positive), colour the wire by ``T_c``."""
         y = 0.0 if not math.isfinite(y_m) else y_m
         key = (round(y, 4), round(T_c, 0) if math.isfinite(T_c) else 0, round(load_kg, 3))
@@ -51,7 +51,7 @@ class Testbed:
         self.string.points = np.array([[[PULLEY_R_M, 0, 0], [PULLEY_R_M, 0, z_hook]]])
         self.load.position = (PULLEY_R_M, 0.0, z_hook - side / 2)
         self.load.dimensions = (side, side, side)
-        self.label.position = (PULLEY_R_M + side, 0.0, z_hook - side / 2)
+        self.label.position = (PULLEY_R_M - 0.12, 0.0, z_hook - side / 2)
         self.label.text = f"{load_kg:.2f} kg  y = {y * 1e3:+.1f} mm"
 
 
@@ -73,7 +73,7 @@ def build(ctx: Context) -> Testbed:
     side = cube_side(ctx.get("plant.load_kg"))
     load = scene.add_box("/rig/load", color=(120, 120, 130), dimensions=(side, side, side),
                          position=(PULLEY_R_M, 0.0, -PULLEY_R_M - HANG_M - side / 2))  # fmt: skip
-    label = scene.add_label("/rig/load_label", "", position=(PULLEY_R_M + side, 0.0, -HANG_M))
+    label = scene.add_label("/rig/load_label", "", position=(PULLEY_R_M - 0.12, 0.0, -HANG_M))
     ctx.server.initial_camera.position = (-0.15, -0.55, 0.0)
     ctx.server.initial_camera.look_at = (-0.12, 0.0, -0.06)
     return Testbed(wire, string, load, label)

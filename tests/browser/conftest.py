@@ -1,0 +1,94 @@
+"""The real dashboard (``smaweb serve`` in a subprocess, on a free port) in headless Chromium.
+
+Debian's ``/usr/bin/chromium`` through playwright's ``executable_path``: no browser download.
+Every test module gets marker ``browser``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
+ROOT = Path(__file__).resolve().parents[2]
+WAIT_S = 60.0  # generous upper bound of every "until" below: a loaded CI machine is slow
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if "tests/browser" in str(item.fspath).replace(os.sep, "/"):
+            item.add_marker(pytest.mark.browser)
+
+
+@pytest.fixture(scope="session")
+def server_url():
+    """``smaweb serve --port 0`` (the OS picks a free port); the address it prints."""
+    cmd = [sys.executable, "-m", "smaweb", "serve", "--port", "0"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)  # fmt: skip
+    url, seen = None, []
+    t_end = time.monotonic() + WAIT_S
+    while time.monotonic() < t_end and proc.poll() is None:
+        line = proc.stdout.readline()
+        seen.append(line)
+        m = re.search(r"dashboard at (http://\S+)", line)
+        if m:
+            url = m.group(1)
+            break
+    if url is None:
+        proc.kill()
+        pytest.fail("smaweb serve did not print its address:\n" + "".join(seen))
+    yield url
+    proc.send_signal(signal.SIGINT)  # Ctrl-C: the server stops the engine (u = 0) and exits
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture(scope="session")
+def browser_context(tmp_path_factory):
+    from playwright.sync_api import sync_playwright
+
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.fail(f"{CHROMIUM} is missing: run tools/ensure-chromium.sh (make test does)")
+    with sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium-profile")),  # a fresh user-data-dir
+            executable_path=CHROMIUM, headless=True, args=ARGS,
+            viewport={"width": 1600, "height": 1000},
+        )  # fmt: skip
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture(scope="session")
+def dash(server_url, browser_context):
+    """One page on the dashboard, shared by the tests (they restore what they change)."""
+    from .page import Dash
+
+    page = browser_context.new_page()
+    d = Dash(page, server_url)
+    d.open()
+    yield d
+    page.close()
+
+
+@pytest.fixture
+def second_page(server_url, browser_context):
+    from .page import Dash
+
+    page = browser_context.new_page()
+    d = Dash(page, server_url)
+    d.open()
+    yield d
+    page.close()

@@ -1,0 +1,191 @@
+"""Issue 3, "What it must show": the dashboard in a real headless Chromium on the real server.
+
+Simulation time (the ``t = ... s`` readout) is what the waits count in, so a slow machine makes
+the tests slower, not flaky. Tests share one server and one page and restore what they change.
+The test order matters only for speed: the first ones let the start-up transient pass.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "dashboard.png"
+TRACKING_TITLES = ("Position (mm)", "Tracking error y - r (mm)",
+                   "Current i (A), saturated shaded", "Temperature (°C)")  # fmt: skip
+
+
+def test_page_loads_and_four_charts_draw(dash):
+    dash.wait_sim(1.0)
+    drawn = {}
+    for title, data in dash.charts():
+        # a chart draws data when it has points and a series that is not flat
+        ys = [y for y in data[1:] if len(y) > 2 and max(y) > min(y)]
+        if len(data[0]) > 2 and ys:
+            drawn[title] = len(data[0])
+    assert set(TRACKING_TITLES) <= set(drawn), drawn  # the four charts of the Tracking tab
+    # decimated before sending: at most 2 x 150 points per series (panels/charts.BUCKETS)
+    assert max(drawn.values()) <= 300
+
+
+def test_compensation_off_raises_err_track_and_on_brings_it_down(dash):
+    dash.select("Plot window", "10 s")
+    dash.select("Speed", "x5")
+    try:
+        # the start-up transient (from rest at -58.9 mm to the 2..10 mm reference) is over by
+        # t = 15 s (a fake-clock run of the default plant); then a full 10 s AM-SFC window
+        dash.wait_until(lambda: (r := dash.readouts()) and r.t_s > 25 and r, "t > 25 s")
+        am = dash.wait_until(lambda: (r := dash.readouts()) and r.controller == "AM-SFC"
+                             and r.span_s >= 9.9 and r, "a full AM-SFC window")  # fmt: skip
+        dash.click_checkbox("Compensation (AM-SFC)")
+        sfc = dash.wait_until(lambda: (r := dash.readouts()) and r.controller == "SFC"
+                              and r.span_s >= 9.9 and r, "a full SFC window")  # fmt: skip
+        # default mismatch, 1/20 Hz: 10 s windows of AM-SFC stay below 0.17 mm and of SFC
+        # above 1.5 mm (60 s runs of the default plant); a factor 3 leaves a wide margin
+        assert sfc.err_mm > 3 * am.err_mm, (am, sfc)
+        dash.click_checkbox("Compensation (AM-SFC)")
+        dash.wait_until(lambda: (r := dash.readouts()) and r.controller == "AM-SFC", "AM-SFC")
+        dash.wait_sim(15.0)  # the window then holds AM-SFC from 5 s after the switch on
+        back = dash.readouts()
+        # 5-15 s after switching back the AM-SFC window error is 0.1-0.8 mm (fake-clock run)
+        assert back.controller == "AM-SFC" and back.err_mm < sfc.err_mm / 3, (sfc, back)
+    finally:
+        if not dash.checked("Compensation (AM-SFC)"):
+            dash.click_checkbox("Compensation (AM-SFC)")
+        dash.select("Speed", "x1")
+        dash.select("Plot window", "30 s")
+
+
+MARK_CLICK_JS = """(title) => {
+  const btn = [...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'STOP');
+  btn.addEventListener('pointerdown', () => {
+    const u = Object.values(window.__viserTestpoints.uplots)
+      .find(v => v.chart.root.querySelector('.u-title').textContent === title);
+    window.__smawebClickT = u.chart.data[0][u.chart.data[0].length - 1];
+  }, {capture: true, once: true});
+}"""
+
+
+def _current_after(data, t_from: float) -> list[float]:
+    t, i = data[0], data[1]
+    return [v for x, v in zip(t, i, strict=True) if x >= t_from]
+
+
+def test_stop_drops_current_to_zero(dash):
+    dash.select("Plot window", "10 s")  # 67 ms buckets (10 s / 150, panels/charts.BUCKETS)
+    dash.wait_until(lambda: (r := dash.readouts()) and r.i_a > 0.01, "the wire to be heated")
+    # the newest sample time the page shows when the click lands (x1: simulation = real time)
+    dash.page.evaluate(MARK_CLICK_JS, "Current i (A), saturated shaded")
+    dash.click("STOP")
+    t_click = dash.page.evaluate("window.__smawebClickT")
+    try:
+        dash.wait_sim(1.0)
+        data = dash.chart("Current i (A), saturated shaded")
+        before = [v for x, v in zip(data[0], data[1], strict=True) if t_click - 1 <= x < t_click]
+        assert max(before) > 0.01  # it was heating, so the drop is real
+        # min/max-decimated buckets starting 0.2 s after the click hold only u = 0 (issue 3)
+        after = _current_after(data, t_click + 0.2)
+        first_zero = next(
+            x for x, v in zip(data[0], data[1], strict=True) if x > t_click and v == 0
+        )
+        assert after and max(after) == 0.0, (t_click, first_zero)
+        assert "STOPPED" in dash.text()
+    finally:
+        dash.click("Release")
+        dash.select("Plot window", "30 s")
+    dash.wait_until(lambda: "STOPPED" not in dash.text(), "the STOP to be released")
+
+
+def test_load_slider_moves_the_position(dash):
+    dash.select("Speed", "x5")
+    dash.click("STOP")  # u = 0 (and Reset keeps STOP latched)
+    try:
+        t_before = dash.readouts().t_s
+        dash.click("Reset")  # the plant back at rest: ambient, fully martensitic (xi = 1)
+        dash.wait_until(lambda: (r := dash.readouts()) and r.t_s < t_before, "the reset")
+        y05 = dash.wait_until(_settled(dash), "the position to settle at 0.5 kg")[0]
+        dash.set_slider("Load (kg)", 0.3)
+        y03 = dash.wait_until(_settled(dash), "the position to settle at 0.3 kg")[0]
+        # At rest in martensite (1) gives d = Delta - M_L g / K_M with Delta = 13.6 mm and
+        # K_M = E_M A / l0 = 67.68 N/m for the nominal wire (sma.stiffness_pair): -58.85 mm
+        # at 0.5 kg and -29.87 mm at 0.3 kg, a lift of 0.2 * 9.80665 / 67.68 = 28.98 mm
+        assert abs(y05 - -58.85) < 0.5, y05
+        assert abs((y03 - y05) - 28.98) < 1.0, (y05, y03)
+        assert dash.slider_value("Load (kg)") == 0.3
+    finally:
+        dash.set_slider("Load (kg)", 0.5)
+        dash.click("Release")
+        dash.select("Speed", "x1")
+
+
+def _settled(dash):
+    """A predicate: the position readout moved less than 0.2 mm over 1 s of simulation."""
+
+    def pred():
+        y0 = dash.readouts().y_mm
+        y1 = dash.wait_sim(1.0).y_mm
+        return [y1] if abs(y1 - y0) < 0.2 else None  # a list: truthy even at y = 0
+
+    return pred
+
+
+def test_non_hurwitz_gain_is_refused(dash):
+    # k2 k3 = 500 * 10 = 5000 < k1 = 8000: s^3 + 10 s^2 + 500 s + 8000 is not Hurwitz
+    dash.set_slider("k3 (1/s)", 10)
+    dash.wait_until(lambda: "not Hurwitz" in dash.text(), "the refusal notification")
+    # the previous gain stays, in the control and in force (poles of the paper's gains)
+    dash.wait_until(lambda: dash.slider_value("k3 (1/s)") == 160.0, "k3 back at 160")
+    assert "stable" in dash.text() and "UNSTABLE" not in dash.text()
+    dash.close_notifications()
+
+
+def test_two_pages_see_each_others_changes(dash, second_page):
+    a, b = dash, second_page
+    try:
+        a.set_slider("Amplitude (mm)", 1.0)
+        b.wait_until(lambda: b.slider_value("Amplitude (mm)") == 1.0, "page B to show 1 mm")
+        b.set_slider("Offset (mm)", 11.0)
+        a.wait_until(lambda: a.slider_value("Offset (mm)") == 11.0, "page A to show 11 mm")
+        t_set = a.wait_sim(0.5).t_s
+        a.wait_sim(1.0)
+        # the engine took both: page A's reference now spans 11 +- 1 mm, above the default
+        # 6 +- 4 mm (params.Reference) that it followed before
+        t, ref = a.chart("Position (mm)")[:2]
+        new = [r for x, r in zip(t, ref, strict=True) if x >= t_set]
+        assert new and min(new) >= 10.0 - 1e-6 and max(new) <= 12.0 + 1e-6, new
+        b.click_checkbox("Compensation (AM-SFC)")
+        a.wait_until(lambda: not a.checked("Compensation (AM-SFC)"), "page A to show SFC")
+        a.click_checkbox("Compensation (AM-SFC)")
+        b.wait_until(lambda: b.checked("Compensation (AM-SFC)"), "page B to show AM-SFC")
+    finally:
+        a.set_slider("Amplitude (mm)", 4.0)
+        a.set_slider("Offset (mm)", 6.0)
+        if not a.checked("Compensation (AM-SFC)"):
+            a.click_checkbox("Compensation (AM-SFC)")
+    b.wait_until(lambda: b.slider_value("Offset (mm)") == 6.0, "page B back at 6 mm")
+
+
+def test_screenshot_tracking_under_am_sfc(dash):
+    dash.select("Plot window", "30 s")
+    dash.select("Speed", "x5")
+    try:
+        # steady AM-SFC at 1/20 Hz stays below 0.17 mm per 10 s window (60 s runs): wait for
+        # a 30 s window clear of the transients the tests before left
+        dash.wait_until(
+            lambda: (
+                (r := dash.readouts())
+                and r.controller == "AM-SFC"
+                and r.span_s >= 29.9
+                and r.err_mm < 0.3
+            ),
+            "30 s of AM-SFC tracking",
+        )
+        dash.close_notifications()  # the "Software WebGL rendering detected" notice first
+        dash.page.wait_for_timeout(300)
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        dash.page.screenshot(path=str(SCREENSHOT))
+    finally:
+        dash.select("Speed", "x1")
