@@ -93,7 +93,11 @@ def wait_for_commands(log_path, n: int, timeout: float = 20.0) -> None:
 def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path):
     sets = ("reference.frequency_hz=0.1",)
     _, url = procs.emulator(tmp_path / "rig")
-    duration = 20.0  # two reference periods at 0.1 Hz: one warm-up, one measured (21)
+    # three reference periods at 0.1 Hz: one warm-up, two measured (21). With one measured
+    # period, a few per cent of late periods (a loaded machine) already move Err_track by up
+    # to 15 %: where a lost period falls, on the edge of saturation or not, matters; two
+    # periods halve that spread.
+    duration = 30.0
     out, _, _ = finish(procs.run(url, duration, tmp_path, *sets), tmp_path, 90)
     p = params.load(None, list(sets))
     cl = ClosedLoop(p, SimulatedPlant(p))
