@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+import tty
 
 import pytest
 import serial
@@ -327,3 +328,27 @@ def test_a_dropped_link_and_a_stalled_device_are_ridden_out(procs, tmp_path):
     assert all(r.u == 0.0 for r in recs if not r.ok)  # no valid sample: u = 0, every period
     # and at the end samples flow again: most of the last 100 periods (0.5 s) bring one
     assert sum(r.ok for r in recs[-100:]) > 50
+
+
+def test_a_device_of_another_version_is_a_fault():
+    # the device end of a real pty played by this test: it answers HELLO with version 2
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    rig = SerialRig(os.ttyname(slave), params.Params())
+    try:
+        parser = pr.FrameParser()
+        end = time.monotonic() + 5.0
+        hello = None
+        while hello is None and time.monotonic() < end:
+            if select.select([master], [], [], 0.1)[0]:
+                hello = next((m for m in parser.feed(os.read(master, 256))
+                              if isinstance(m, pr.Hello)), None)  # fmt: skip
+        assert hello is not None and hello.version == pr.VERSION
+        os.write(master, pr.encode(pr.HelloAck(2, hello.nonce, 5000, 50, 450_000, 12)))
+        assert rig.wait_state("fault", 2.0)
+        assert "version 2" in rig.reason
+        assert not rig.sample().ok  # never a sample from a device it cannot speak to
+    finally:
+        rig.close()
+        os.close(master)
+        os.close(slave)

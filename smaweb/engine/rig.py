@@ -31,7 +31,11 @@ STATES = ("handshake", "connected", "fault", "reconnecting", "closed")
 
 
 class _Lost(Exception):
-    """The connection has to be given up (silence, version mismatch)."""
+    """The connection has to be given up (silence)."""
+
+
+class _Mismatch(_Lost):
+    """The device is not one this host can drive (version, period): stay in "fault"."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,7 @@ class SerialRig:
         self._wlock = threading.Lock()
         self._ser = None
         self._closing = False
+        self._halt = threading.Event()  # set by close(): cuts a back-off wait short
         self._seq = 0
         self.cmd_seq = 0  # seq of the last COMMAND command() sent
         self.tel_seq = 0  # seq of the telemetry the last sample() returned
@@ -142,6 +147,7 @@ class SerialRig:
         """u = 0 to the device, then stop the reader thread and close the port."""
         self._send(0.0)
         self._closing = True
+        self._halt.set()
         self._thread.join(timeout=2.0)
         self._set_state("closed", "closed by the host")
 
@@ -248,7 +254,7 @@ class SerialRig:
                                             write_timeout=WRITE_TIMEOUT_S)  # fmt: skip
             except (serial.SerialException, OSError, ValueError) as e:
                 self._set_state("reconnecting", f"cannot open: {e}")
-                time.sleep(backoff)
+                self._halt.wait(backoff)
                 backoff = min(2 * backoff, BACKOFF_S[1])
                 continue
             try:
@@ -256,6 +262,8 @@ class SerialRig:
                 if self._handshake(ser):
                     backoff = BACKOFF_S[0]
                     self._read_loop(ser)
+            except _Mismatch:
+                backoff = BACKOFF_S[1]  # the state says why; try again now and then (reflashed?)
             except (serial.SerialException, OSError, _Lost) as e:
                 if not self._closing:
                     self._set_state("reconnecting", f"link lost: {e}")
@@ -264,7 +272,7 @@ class SerialRig:
                     self._ser = None
                 ser.close()
             if not self._closing:
-                time.sleep(backoff)
+                self._halt.wait(backoff)
                 backoff = min(2 * backoff, BACKOFF_S[1])
 
     def _read(self, ser) -> list[pr.Message]:
@@ -289,10 +297,10 @@ class SerialRig:
     def _accept(self, ack: pr.HelloAck) -> bool:
         if ack.version != pr.VERSION:
             self._set_state("fault", f"device speaks version {ack.version}, host {pr.VERSION}")
-            raise _Lost("version mismatch")
+            raise _Mismatch("version mismatch")
         if abs(ack.period_us * 1e-6 - self.ts_s) > 1e-6:
             self._set_state("fault", f"device period {ack.period_us} us != Ts {self.ts_s} s")
-            raise _Lost("period mismatch")
+            raise _Mismatch("period mismatch")
         with self._cv:
             self.device = ack
             self.step_m = 2 * math.pi * self.params.plant.pulley_radius_m / 2**ack.encoder_bits
