@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import os
+import re
 import select
 import signal
 import subprocess
@@ -40,7 +41,10 @@ class Procs:
 
     def emulator(self, link, *extra: str) -> tuple[subprocess.Popen, str]:
         cmd = [*PY, "rig-emulator", "--pty", "--link", str(link), *extra]
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        err_path = f"{link}.{len(self.all)}.err"  # a file: a pipe nobody reads could fill up
+        with open(err_path, "w") as err:
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+        p.err_path = err_path
         self.all.append(p)
         ready, _, _ = select.select([p.stdout], [], [], 20.0)
         assert ready, "the emulator printed no path within 20 s"
@@ -93,13 +97,23 @@ def wait_for_commands(log_path, n: int, timeout: float = 20.0) -> None:
 
 def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path):
     sets = ("reference.frequency_hz=0.1",)
-    _, url = procs.emulator(tmp_path / "rig")
+    em, url = procs.emulator(tmp_path / "rig")
     # three reference periods at 0.1 Hz: one warm-up, two measured (21). With one measured
     # period, a few per cent of late periods (a loaded machine) already move Err_track by up
     # to 15 %: where a lost period falls, on the edge of saturation or not, matters; two
     # periods halve that spread.
     duration = 30.0
     out, _, _ = finish(procs.run(url, duration, tmp_path, *sets), tmp_path, 90)
+    em.terminate()
+    em.wait(timeout=10)
+    with open(em.err_path) as f:
+        pauses = int(re.search(r"(\d+) pauses", f.read()).group(1))
+    if pauses > 0.03 * duration / TS:
+        # The emulator, a process idle but for 5 ms ticks, was kept from running for more than
+        # a period in over 3 % of its periods (its world paused each time): the machine could
+        # not run a 5 ms real-time loop, so this was not the condition simulated. Seen at a
+        # load average of 10 on 2 cores; at 3-5 it pauses in 1 % or less and passes.
+        pytest.skip(f"machine overloaded: the emulator paused {pauses} times in {duration} s")
     p = params.load(None, list(sets))
     cl = ClosedLoop(p, SimulatedPlant(p))
     direct = runner.summarise([cl.step()[0] for _ in range(round(duration / TS))], p)
