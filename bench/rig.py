@@ -72,9 +72,11 @@ def served(tmp: Path, seconds: float) -> None:
     with open(rec) as f:
         host = list(csv.DictReader(f))
     with open(log) as f:
-        in_force = {
-            int(r["seq"]): int(r["cmd_seq"]) for r in csv.DictReader(f) if r["kind"] == "tel"
-        }
+        emu = list(csv.DictReader(f))
+    tel = [r for r in emu if r["kind"] == "tel"]
+    in_force = {int(r["seq"]): int(r["cmd_seq"]) for r in tel}
+    cmds = [float(r["wall"]) for r in emu if r["kind"] == "cmd"]
+    ticks = [float(r["wall"]) for r in tel if cmds[0] <= float(r["wall"]) <= cmds[-1]]
     n = len(host)
     ok = [r for r in host if r["ok"] == "1"]
     on_time = sum(in_force.get((int(r["tel_seq"]) + 1) & 0xFFFF) == int(r["cmd_seq"]) for r in ok)
@@ -85,8 +87,14 @@ def served(tmp: Path, seconds: float) -> None:
           f"{100 * on_time / n:.2f} %")  # fmt: skip
     print(f"link: frames {link['frames']}, crc errors {link['crc_errors']}, late "
           f"{link['late']}, missed {link['missed']}, reconnects {link['reconnects']}, "
-          f"device watchdog trips {link['device_watchdog_trips']}; engine compute p99 "
-          f"{1e3 * eng['compute_p99_s']:.3f} ms")  # fmt: skip
+          f"device watchdog trips {link['device_watchdog_trips']}; engine step p99 "
+          f"{1e3 * eng['compute_p99_s']:.3f} ms (with the wait for telemetry)")  # fmt: skip
+    gaps = [b - a for a, b in zip(ticks, ticks[1:], strict=False)]
+    late = sum(g > 1.5 * 0.005 for g in gaps)
+    print(f"the emulator itself (the machine's scheduling, not the link), while the host ran: "
+          f"{late} of {len(gaps)} "
+          f"periods ({100 * late / len(gaps):.2f} %) began more than 2.5 ms late, longest gap "
+          f"{1e3 * max(gaps):.1f} ms")  # fmt: skip
 
 
 def main() -> None:
