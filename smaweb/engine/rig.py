@@ -190,31 +190,33 @@ class SerialRig:
     # ----- writing
     def _write(self, frame: bytes, count: str | None = None) -> bool:
         with self._wlock:
-            ser = self._ser
-            if ser is None or self.state not in ("connected", "fault"):
-                return False
-            try:
-                ser.write(frame)
-            except serial.SerialTimeoutException:
-                # pyserial raises this after a complete os.write too if the thread was kept
-                # from running past the timeout: the frame may well have gone out
-                self.counters["write_timeouts"] += 1
-            except (serial.SerialException, OSError):
-                self.counters["write_errors"] += 1
-                return False
-            if count:
-                self.counters[count] += 1
-            return True
+            return self._write_locked(frame, count)
+
+    def _write_locked(self, frame: bytes, count: str | None) -> bool:
+        ser = self._ser
+        if ser is None or self.state not in ("connected", "fault"):
+            return False
+        try:
+            ser.write(frame)
+        except serial.SerialTimeoutException:
+            # pyserial raises this after a complete os.write too if the thread was kept from
+            # running past the timeout: the frame may well have gone out
+            self.counters["write_timeouts"] += 1
+        except (serial.SerialException, OSError):
+            self.counters["write_errors"] += 1
+            return False
+        if count:
+            self.counters[count] += 1
+        return True
 
     def _send(self, u: float) -> int | None:
-        """One COMMAND of u (A^2); its seq if it went to the port."""
+        """One COMMAND of u (A^2); its seq if it went to the port. The seq is taken and the
+        frame written under one lock, so commands reach the device in seq order."""
         ua = pr.current_to_ua(u)
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFFFF
-            seq = self._seq
-        if self._write(pr.encode(pr.Command(seq, pr.ENABLE if ua else 0, ua)), "commands"):
-            return seq
-        return None
+            frame = pr.encode(pr.Command(self._seq, pr.ENABLE if ua else 0, ua))
+            return self._seq if self._write_locked(frame, "commands") else None
 
     def _wait_next(self) -> None:
         """Until a telemetry newer than the last sample arrives, the link drops, or the period's
