@@ -311,7 +311,8 @@ class SerialRig:
                 self.counters["reconnects"] += 1
             self._connected_once = True
             self._deadline = self.clock() + self.ts_s + self.grace_s
-        self._set_state("connected", f"device v{ack.version}, {ack.period_us} us")
+        self._set_state("connected", f"device v{ack.version}, {ack.period_us} us, its limit "
+                        f"{ack.current_limit_ua * 1e-6:.3f} A")  # fmt: skip
         return True
 
     def _read_loop(self, ser) -> None:
