@@ -166,3 +166,26 @@ def test_position_only_measurement_still_compensates():
         e = [abs(r.y - r.r) for r, _ in (loop.step() for _ in range(int(30 / TS)))]
         errs[comp] = float(np.mean(e[int(10 / TS) :]))  # after the 10 s warm-up period
     assert errs[True] < 0.5 * errs[False]  # measured about 0.5 vs 3.9 mm at 1/10 Hz
+
+
+class FlakyPlant(SimulatedPlant):
+    """The simulated plant with 40 periods (0.2 s) without a valid sample, as a link outage."""
+
+    def sample(self):
+        import dataclasses
+
+        s = super().sample()
+        k = round(self.t_s / self.ts_s)
+        return dataclasses.replace(s, ok=False) if 4600 <= k < 4640 else s
+
+
+def test_an_outage_gives_u_zero_and_the_resume_has_no_jump():
+    def run(bumpless_s):
+        p = params.with_values(P, {"controller.bumpless_s": bumpless_s})
+        loop = ClosedLoop(p, FlakyPlant(p), steady=True)
+        return np.array([loop.step()[0].u for _ in range(4800)])
+
+    u, raw = run(0.3), run(0.0)
+    assert np.all(u[4600:4640] == 0.0) and np.all(raw[4600:4640] == 0.0)  # safe during it
+    assert raw[4640] > 0.03  # without the transfer u jumps back (measured 0.042 A^2)
+    assert np.max(np.abs(np.diff(u[4639:4800]))) < 0.1 * raw[4640]  # with it: a ramp from 0

@@ -63,6 +63,9 @@ class ClosedLoop:
         self.law.reset()
         self.am.reset(self.model.state.d)
         self.t0: float | None = None
+        self.t_last: float | None = None
+        self.u_last = 0.0
+        self.ok_last = True
         self.y_last = self.model.state.d
 
     def retune(self, p: Params) -> None:
@@ -82,23 +85,38 @@ class ClosedLoop:
     def reset_filter(self) -> None:
         self.am.reset(self.am.x[0])
 
+    def _period(self, t_s: float) -> float:
+        """The time since the last sample: the device clock's on a rig, Ts in simulation.
+        Outside [Ts/2, 4 Ts] (a clock jump, a reconnect) Ts is taken."""
+        if self.t_last is None:
+            return self.ts
+        dt = t_s - self.t_last
+        return dt if 0.5 * self.ts <= dt <= 4.0 * self.ts else self.ts
+
     def step(self, u_open: float | None = None) -> tuple[StepRecord, Decision]:
         s = self.plant.sample()
         if self.t0 is None:
             self.t0 = s.t_s
+        if self.t_last is not None:  # the reference model catches up with the sample's time
+            self.model.advance(self.u_last, self._period(s.t_s))
+        self.t_last = s.t_s
         t = s.t_s - self.t0
-        y = s.position_m if s.ok and math.isfinite(s.position_m) else self.y_last
-        self.y_last = y
+        ok = s.ok and math.isfinite(s.position_m)
+        y = s.position_m if ok else self.y_last
+        if ok and not self.ok_last:  # back after an outage: restart the differences there
+            self.diff = Differencer(self.ts)
+            self.am.set_state([y, 0.0, 0.0, *self.am.x[3:]])
+        self.ok_last, self.y_last = ok, y
         z1_prior = self.am.x_prior[0]
         self.am.update(self.diff(y))  # (13) update
         r = reference(t, self.params.reference)
         dec = self.law.decide(
-            r, self.model, self.am.z, self.am.f, stop=self.stop or not s.ok, u_open=u_open
+            r, self.model, self.am.z, self.am.f, stop=self.stop or not ok, u_open=u_open
         )
         self.plant.command(dec.u)
         self.am.predict(dec.v)  # (13) predict with the input the model expects under u
+        self.u_last = dec.u
         T_model, xi_model, d_model = self.model.T, self.model.xi, self.model.state.d
-        self.model.advance(dec.u, self.ts)
         f = self.am.f
         sat = dec.command.saturated if dec.command is not None else False
         rec = StepRecord(

@@ -68,6 +68,7 @@ class ControlLaw:
         self.u_last = 0.0
         self.mode: bool | None = None
         self.offset = 0.0  # bumpless transfer: decays from the jump at a switch to zero
+        self.was_forced = False
         self.fault = False
 
     def retune(self, p: ControllerParams) -> None:
@@ -86,29 +87,39 @@ class ControlLaw:
         return linearize.command(v, x, s.branch, model.wire, p.u_max, p.gamma_min, from_position)
 
     def decide(self, r, model: ReferenceModel, z, f, *, stop: bool = False, u_open=None):
-        """The command to apply this period; ``u_open`` bypasses the law (open loop)."""
+        """The command to apply this period; ``u_open`` bypasses the law (open loop).
+
+        A switch between SFC and AM-SFC, and the end of a forced zero (STOP released, the link
+        back, the model cooled below the cut-off), start from the last applied u: the offset
+        from there to the law's command decays with ``bumpless_s``, so u never jumps.
+        """
         p = self.p
         compensated = p.compensation
+        cutoff = model.T >= p.cutoff_c
+        values = (model.state.x1, *z, *f)
+        if not all(math.isfinite(x) for x in values):
+            self.fault = True
+        forced = self.fault or stop or cutoff
         cmd = None
         if u_open is not None:
             u = u_open
         else:
             cmd = self.law(r, model, z, f[2], compensated)
-            if self.mode is not None and compensated != self.mode:
-                self.offset = self.u_last - cmd.u  # no jump at the switch
+            switched = self.mode is not None and compensated != self.mode
+            if switched or (self.was_forced and not forced):
+                self.offset = self.u_last - cmd.u  # no jump at the switch or the resume
             self.offset *= math.exp(-self.ts / p.bumpless_s) if p.bumpless_s > 0 else 0.0
             u = cmd.u + self.offset
             self.mode = compensated
-        cutoff = model.T >= p.cutoff_c
-        values = (u, model.state.x1, *z, *f)
-        if not all(math.isfinite(x) for x in values):
+        self.was_forced = forced
+        if not math.isfinite(u):
             self.fault = True
-        if self.fault or stop or cutoff:
+        if self.fault or forced:
             u = 0.0
         u = min(max(u, 0.0), p.u_max)  # the current cap holds in every mode
-        self.u_last = u
         s = model.state
         v = linearize.model_input(u, (s.x1, *z), s.branch, model.wire, p.phase_from == "position")
         if not math.isfinite(v):
             self.fault, u, v = True, 0.0, 0.0
+        self.u_last = u
         return Decision(u, v, cmd, compensated, cutoff, self.fault)
