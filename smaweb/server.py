@@ -31,6 +31,7 @@ from .panels.common import Context
 log = logging.getLogger("smaweb.server")
 PUBLISH_HZ = 30.0
 SLOW_EVERY = 6  # readouts, panel states and control mirroring every 6th frame (5 Hz)
+TESTBED_EVERY = 3  # the 3D view at 10 Hz: each change makes every browser re-render the scene
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
@@ -170,6 +171,7 @@ class Dashboard:
             if snap["t"].size >= 2:
                 snap["u_max"] = np.full(snap["t"].size, p.controller.u_max)
                 self.charts.update(snap)
+            if snap["t"].size >= 2 and self.frames % TESTBED_EVERY == 0:
                 T = snap["T_true"][-1] if np.isfinite(snap["T_true"][-1]) else snap["T_model"][-1]
                 self.testbed.update(float(snap["y"][-1]), float(T), p.plant.load_kg,
                                     p.plant.ambient_c)  # fmt: skip

@@ -184,6 +184,7 @@ def test_screenshot_tracking_under_am_sfc(dash):
             "30 s of AM-SFC tracking",
         )
         dash.close_notifications()  # the "Software WebGL rendering detected" notice first
+        dash.page.get_by_role("button", name="STOP", exact=True).scroll_into_view_if_needed()
         dash.page.wait_for_timeout(300)
         SCREENSHOT.parent.mkdir(exist_ok=True)
         dash.page.screenshot(path=str(SCREENSHOT))
