@@ -125,12 +125,25 @@ def loop_figures(record: Path, t_from: float, t_to: float) -> dict:
     }
 
 
+def bare_sleep_lateness(seconds: float = 5.0) -> tuple[float, float]:
+    """p50, p99 lateness (ms) of a bare Python sleep loop at Ts: what this machine allows now."""
+    late, t0 = [], time.perf_counter()
+    for k in range(1, round(seconds / TS) + 1):
+        d = t0 + k * TS
+        now = time.perf_counter()
+        if d > now:
+            time.sleep(d - now)
+        late.append(time.perf_counter() - d)
+    return 1e3 * np.percentile(late, 50), 1e3 * np.percentile(late, 99)
+
+
 def measure(a) -> dict:
     """Run the server and the pages; return every figure the report prints."""
     from playwright.sync_api import sync_playwright
 
     tmp = Path(tempfile.mkdtemp(prefix="smaweb-bench-"))
     record = tmp / "record.csv"
+    base = bare_sleep_lateness()
     proc, url = start_server(record)
     t_wall0 = time.monotonic()
     try:
@@ -163,7 +176,7 @@ def measure(a) -> dict:
     # the record's sched counts from the engine start, a moment after the server started
     return {"loop": loop_figures(record, t_from - 1.0, t_to), "lat_ms": np.array(lat),
             "changes": n, "rates": rates, "cpu_pct": 100 * (cpu1 - cpu0) / (w1 - w0),
-            "rss": (rss0, rss1), "seconds": w1 - w0}  # fmt: skip
+            "rss": (rss0, rss1), "seconds": w1 - w0, "bare": base}  # fmt: skip
 
 
 def page_rate(pg, seconds: float) -> float:
@@ -182,6 +195,8 @@ def report(a, r: dict) -> None:
     print(f"lateness p50 {loop['late_p50_ms']:.3f} ms, p99 {loop['late_p99_ms']:.3f} ms "
           f"(target <= 1 ms), max {loop['late_max_ms']:.1f} ms; "
           f"step compute p99 {loop['compute_p99_ms']:.3f} ms")  # fmt: skip
+    print(f"side by side, a bare Python sleep loop at {TS * 1e3:g} ms on this machine just before:"
+          f" lateness p50 {r['bare'][0]:.3f} ms, p99 {r['bare'][1]:.3f} ms")  # fmt: skip
     print("publisher rate seen in the pages: "
           + ", ".join(f"{x:.1f}" for x in r["rates"]) + " Hz (target >= 25 Hz)")  # fmt: skip
     print(f"server CPU: {r['cpu_pct']:.1f} % of one core; "

@@ -22,7 +22,8 @@ class SafetyPanel:
                 "running")  # fmt: skip
         if self.state_md.content != text:
             self.state_md.content = text
-        self.release.disabled = not stopped
+        if self.release.disabled == stopped:  # only on a change: each assignment is a message
+            self.release.disabled = not stopped
 
 
 def build(ctx: Context) -> SafetyPanel:
