@@ -1,0 +1,77 @@
+"""``smaweb serve`` from the command line, and the dashboard's pure helpers (no browser)."""
+
+from __future__ import annotations
+
+import re
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from smaweb.panels import charts, controller
+
+
+def serve(*args: str, **kw) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "smaweb", "serve", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def test_port_in_use_exits_2_with_a_clear_message():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        proc = serve("--port", str(port))
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2  # the CLI's status for refused input (issue 3)
+    assert f"port {port}" in out and "in use" in out
+    assert "Traceback" not in out
+
+
+def test_other_host_warns_and_prints_the_address():
+    proc = serve("--host", "0.0.0.0", "--port", "0")
+    lines = []
+    try:
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end:
+            lines.append(proc.stdout.readline())
+            if "dashboard at" in lines[-1]:
+                break
+    finally:
+        proc.terminate()
+        proc.wait(15)
+    text = "".join(lines)
+    assert "WARNING" in text and "drive the actuator" in text
+    assert re.search(r"dashboard at http://0\.0\.0\.0:\d+/", text)
+
+
+def test_decimate_keeps_extremes_in_few_points():
+    t = np.arange(12000) * 0.005  # 60 s at 5 ms
+    y = np.sin(2 * np.pi * 0.05 * t)
+    y[5001] = 7.0  # one spike
+    y[100] = np.nan
+    x, (d,) = charts.decimate(t, [y])
+    assert x.size == d.size == 2 * charts.BUCKETS  # a few hundred points
+    assert np.all(np.isfinite(d))  # uPlot gets no NaN
+    assert d.max() == 7.0 and np.isclose(d.min(), -1.0, atol=1e-3)  # min/max survive
+    assert np.all(np.diff(x) >= 0)
+
+
+def test_fill_nan_forward_fills():
+    a = np.array([np.nan, 1.0, np.nan, 3.0, np.nan])
+    assert charts.fill_nan(a).tolist() == [1.0, 1.0, 1.0, 3.0, 3.0]
+    assert charts.fill_nan(np.full(3, np.nan)).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_poles_of_the_paper_gains_and_a_refused_set():
+    p = controller.poles(8000.0, 500.0, 160.0)
+    # s^3 + 160 s^2 + 500 s + 8000 (numpy.roots): a real pole at -157.14, a pair -1.43 +- 6.99j
+    assert np.all(p.real < 0)
+    assert np.isclose(min(p.real), -157.142, atol=1e-3)
+    assert np.isclose(p.real.sum(), -160.0)  # Vieta: the poles sum to -k3
+    assert "**stable**" in controller.poles_markdown(8000.0, 500.0, 160.0)
+    # k2 k3 = 5000 < k1 = 8000: Routh says a pair in the right half plane
+    assert np.any(controller.poles(8000.0, 500.0, 10.0).real > 0)
+    assert "UNSTABLE" in controller.poles_markdown(8000.0, 500.0, 10.0)
