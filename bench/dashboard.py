@@ -107,9 +107,12 @@ def slider_latency(page, n: int, gap_s: float) -> list[float]:
 def loop_figures(record: Path, t_from: float, t_to: float) -> dict:
     with record.open() as f:
         rows = list(csv.DictReader(f))
-    sched = np.array([float(r["sched"]) for r in rows])
-    late = np.array([float(r["late"]) for r in rows])
-    comp = np.array([float(r["compute"]) for r in rows])
+
+    def col(name: str) -> np.ndarray:  # telemetry field name, or the recorder's with a unit
+        key = name if name in rows[0] else f"{name}_s"
+        return np.array([float(r[key]) for r in rows])
+
+    sched, late, comp = col("sched"), col("late"), col("compute")
     m = (sched >= t_from) & (sched <= t_to)
     sched, late, comp = sched[m], late[m], comp[m]
     k = np.rint(sched / TS)
