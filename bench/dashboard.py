@@ -174,7 +174,7 @@ def measure(a) -> dict:
             rates = [page_rate(pg, w1 - w0) for pg in pages]
             browser.close()
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)  # graceful, like Ctrl-C (server.main)
         proc.wait(15)
     # the record's sched counts from the engine start, a moment after the server started
     return {"loop": loop_figures(record, t_from - 1.0, t_to), "lat_ms": np.array(lat),

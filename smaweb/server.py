@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import socket
 import sys
 import threading
@@ -232,6 +233,11 @@ def csv_recorder(path: str):
     return write, f
 
 
+def _terminate(signum, frame) -> None:
+    """SIGTERM (kill, systemd, docker stop) ends the server like Ctrl-C: u = 0, then exit."""
+    raise KeyboardInterrupt
+
+
 def main(args, p: params_mod.Params) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
@@ -244,6 +250,7 @@ def main(args, p: params_mod.Params) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     sys.setswitchinterval(5e-4)  # the engine thread waits at most 0.5 ms for the GIL
+    signal.signal(signal.SIGTERM, _terminate)
     plant_ = open_plant(args, p)
     paced = getattr(plant_, "paced", False)  # the rig's command() waits for the device clock
     engine = Engine(p, plant_, sleep_fn=(lambda s: None) if paced else time.sleep)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -75,3 +76,14 @@ def test_poles_of_the_paper_gains_and_a_refused_set():
     # k2 k3 = 5000 < k1 = 8000: Routh says a pair in the right half plane
     assert np.any(controller.poles(8000.0, 500.0, 10.0).real > 0)
     assert "UNSTABLE" in controller.poles_markdown(8000.0, 500.0, 10.0)
+
+
+def test_sigterm_stops_the_server_cleanly():
+    proc = serve("--port", "0")
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and "dashboard at" not in proc.stdout.readline():
+        pass
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out  # the Ctrl-C path: engine stopped (u = 0), server closed
+    assert "Traceback" not in out

@@ -48,7 +48,7 @@ def server_url():
         proc.kill()
         pytest.fail("smaweb serve did not print its address:\n" + "".join(seen))
     yield url
-    proc.send_signal(signal.SIGINT)  # Ctrl-C: the server stops the engine (u = 0) and exits
+    proc.send_signal(signal.SIGTERM)  # like Ctrl-C: the server stops the engine (u = 0), exits
     try:
         proc.wait(15)
     except subprocess.TimeoutExpired:
