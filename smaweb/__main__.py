@@ -93,6 +93,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8080)
     p.add_argument("--rig", default="sim", metavar="URL", help="serial URL of a rig, or sim")
     p.add_argument("--record", metavar="PATH", help="record every sample to a CSV file")
+    p.add_argument("--replay", action="append", default=[], metavar="PATH",
+                   help="show a recording in the Replay tab (up to two)")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=cmd_serve)
 

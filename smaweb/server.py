@@ -14,20 +14,35 @@ import math
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
-from .engine import metrics
+from .engine import background, metrics, recorder
 from .engine import params as params_mod
 from .engine.loop import Command, Engine
 from .engine.plant import SimulatedPlant
-from .engine.telemetry import FIELDS
-from .panels import charts, controller, estimator, nominal, plant, reference, run, safety, testbed
+from .panels import (
+    charts,
+    controller,
+    estimator,
+    nominal,
+    plant,
+    recording,
+    reference,
+    replay,
+    run,
+    safety,
+    testbed,
+)
+from .panels import experiments as experiments_panel
 from .panels.common import Context
+from .panels.worker import Worker
 
 log = logging.getLogger("smaweb.server")
 PUBLISH_HZ = 30.0
@@ -101,8 +116,12 @@ def readouts(snap: dict[str, np.ndarray], status: dict[str, Any], window_s: floa
 class Dashboard:
     """The viser server, its panels and the publisher thread for one engine."""
 
-    def __init__(self, engine: Engine, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, engine: Engine, host: str = "127.0.0.1", port: int = 8080, *,
+                 session: recorder.Session | None = None, work_dir="recordings"):  # fmt: skip
         self.engine = engine
+        self.session = session or recorder.Session(engine, "sim", work_dir)
+        scratch = tempfile.mkdtemp(prefix="smaweb-experiments-")  # figures, until downloaded
+        self.lab = background.Experiments(lambda: engine.params, scratch)
         self.server = viser.ViserServer(host=host, port=port, label="smaweb", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.control = Control(engine)
@@ -132,6 +151,13 @@ class Dashboard:
         self.run = run.build(ctx, self.engine.simulated)
         self.charts = charts.build(ctx)
         self.testbed = testbed.build(ctx)
+        self.worker = Worker(ctx.notify)
+        self.recording = recording.build(ctx, self.worker, self.session)
+        self.replay = replay.build(ctx, self.charts.panel, self.worker, recorder.read,
+                                   metrics.reduction_pct)  # fmt: skip
+        self.experiments = experiments_panel.build(ctx, self.charts.panel, self.worker,
+                                                   self.lab.start, self.lab.cancel,
+                                                   background.parse_list)  # fmt: skip
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._publish, name="smaweb-publisher", daemon=True)
@@ -188,6 +214,7 @@ class Dashboard:
         self.safety.update(stopped, cutoff)
         err = status["error"]["message"] if status["error"] else None
         self.run.update(err, status["paused"])
+        self.recording.update(self.session.status())
         if err is not None and err != self._error_shown:
             self.ctx.notify(None, "Engine error: u = 0", err + " — press Reset in Run.")
         self._error_shown = err
@@ -222,15 +249,11 @@ def open_plant(args, p: params_mod.Params):
     return SerialRig(url, p)
 
 
-def csv_recorder(path: str):
-    """A telemetry listener writing one CSV line per step; returns (listener, file)."""
-    f = open(path, "w", buffering=1 << 16)  # noqa: SIM115 - closed by main()
-    f.write(",".join(FIELDS) + "\n")
-
-    def write(row: tuple) -> None:
-        f.write(",".join(repr(float(v)) for v in row) + "\n")
-
-    return write, f
+def read_replays(paths) -> list:
+    """The ``--replay`` recordings (at most two); RecordingError names the file and the line."""
+    if len(paths) > 2:
+        raise recorder.RecordingError(f"--replay: at most two recordings, got {len(paths)}")
+    return [recorder.read(path) for path in paths]
 
 
 def _terminate(signum, frame) -> None:
@@ -249,15 +272,24 @@ def main(args, p: params_mod.Params) -> int:
         print(f"smaweb: port {port} on {host} is in use; choose another with --port",
               file=sys.stderr)  # fmt: skip
         return 2
+    try:
+        replays = read_replays(getattr(args, "replay", None) or [])
+    except recorder.RecordingError as e:
+        print(f"smaweb: --replay: {e}", file=sys.stderr)
+        return 2
     sys.setswitchinterval(5e-4)  # the engine thread waits at most 0.5 ms for the GIL
     signal.signal(signal.SIGTERM, _terminate)
     plant_ = open_plant(args, p)
     paced = getattr(plant_, "paced", False)  # the rig's command() waits for the device clock
     engine = Engine(p, plant_, sleep_fn=(lambda s: None) if paced else time.sleep)
-    record = csv_recorder(args.record) if getattr(args, "record", None) else None
-    if record is not None:
-        engine.add_listener(record[0])
-    dash = Dashboard(engine, host, port)
+    record = getattr(args, "record", None)
+    folder = Path(record).parent if record else Path("recordings")
+    session = recorder.Session(engine, getattr(args, "rig", "sim") or "sim", folder)
+    if record:
+        session.start(record)  # before the engine starts: every sample is in the file
+    dash = Dashboard(engine, host, port, session=session, work_dir=str(folder))
+    for r in replays:
+        dash.replay.add(r)
     if port != 0 and dash.port != port:
         dash.close()
         print(f"smaweb: port {port} on {host} is in use; choose another with --port",
@@ -278,5 +310,4 @@ def main(args, p: params_mod.Params) -> int:
         dash.close()
         if hasattr(plant_, "close"):
             plant_.close()
-        if record is not None:
-            record[1].close()
+        session.stop()

@@ -147,13 +147,13 @@ def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
     # deliver the hang-up and schedule the two threads; 50 ms in all is the device watchdog's
     # own time (docs/rig-protocol.md), which the host must not be slower than.
     assert e["safe_wall"] - killed <= 2 * TS + 0.040, e["safe_wall"] - killed
-    assert all(float(r["u"]) == 0.0 for r in rows if e["first_bad_wall"] <= float(r["wall"])
+    assert all(float(r["u_a2"]) == 0.0 for r in rows if e["first_bad_wall"] <= float(r["wall_s"])
                and r["state"] == "reconnecting")  # fmt: skip
     assert "safe state u = 0" in err and "reconnecting" in err
     # "restarting it reconnects without user action": the link came back and samples flowed
     assert out["link"]["reconnects"] >= 1 and e["recovered"]
     assert out["link"]["state"] in ("connected", "fault")  # up at the end ("fault": one late)
-    after = [r for r in rows if float(r["wall"]) > killed + 1.0 and r["ok"] == "1"]
+    after = [r for r in rows if float(r["wall_s"]) > killed + 1.0 and r["ok"] == "1"]
     assert len(after) > 100  # of the 5 s left after the restart, at least 0.5 s of samples
 
 
@@ -172,11 +172,11 @@ def test_bad_frames_from_the_device_are_counted_dropped_and_never_acted_on(procs
     used = [r for r in rows if r["ok"] == "1"]
     # every sample the controller used is a telemetry the device sent, value for value: no
     # corrupted frame was taken for a good one ...
-    assert used and all(float(r["y"]) == sent[int(r["tel_seq"])] * step_m for r in used)
+    assert used and all(float(r["position_m"]) == sent[int(r["tel_seq"])] * step_m for r in used)
     # ... and none of the impossible positions of the "range" fault (2**31 - 1 counts) got in
-    assert max(abs(float(r["y"])) for r in used) < 0.34  # nominal.wire_length_m
+    assert max(abs(float(r["position_m"])) for r in used) < 0.34  # nominal.wire_length_m
     # every command the device received is one the controller computed, or the safe u = 0
-    computed = {int(r["cmd_seq"]): pr.current_to_ua(float(r["u"])) for r in rows}
+    computed = {int(r["cmd_seq"]): pr.current_to_ua(float(r["u_a2"])) for r in rows}
     got = [(int(r["seq"]), int(r["current_ua"])) for r in emu if r["kind"] == "cmd"]
     assert got and all(ua == 0 or computed.get(seq) == ua for seq, ua in got)
 

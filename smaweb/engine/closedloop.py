@@ -35,6 +35,11 @@ class StepRecord(NamedTuple):
     cutoff: bool
     fault: bool
     ok: bool  # a valid sample arrived this period
+    z2: float = 0.0  # active-model velocity (posterior), m/s
+    z3: float = 0.0  # active-model acceleration (posterior), m/s^2
+    v_meas: float = 0.0  # measured velocity, backward difference of y, m/s
+    a_meas: float = 0.0  # measured acceleration, second backward difference of y, m/s^2
+    i_meas: float = 0.0  # measured current, A
 
 
 class ClosedLoop:
@@ -108,7 +113,8 @@ class ClosedLoop:
             self.am.set_state([y, 0.0, 0.0, *self.am.x[3:]])
         self.ok_last, self.y_last = ok, y
         z1_prior = self.am.x_prior[0]
-        self.am.update(self.diff(y))  # (13) update
+        Y = self.diff(y)
+        self.am.update(Y)  # (13) update
         r = reference(t, self.params.reference)
         dec = self.law.decide(
             r, self.model, self.am.z, self.am.f, stop=self.stop or not ok, u_open=u_open
@@ -135,5 +141,10 @@ class ClosedLoop:
             dec.cutoff,
             dec.fault,
             s.ok,
+            self.am.z[1],
+            self.am.z[2],
+            Y[1],
+            Y[2],
+            s.current_a,
         )
         return rec, dec

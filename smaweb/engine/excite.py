@@ -216,6 +216,31 @@ def _number(text: str, path, line: int, col: str) -> float:
         raise RecordingError(f"{path}, line {line}: {col} = {text!r} is not a number") from None
 
 
+def read_columns(f, name, need, optional=()) -> dict[str, np.ndarray]:
+    """Columns ``need`` (all required) and those of ``optional`` present, as float arrays, from
+    the CSV text stream ``f`` (``name`` for messages). RecordingError names the bad line."""
+    reader = csv.reader(f)
+    header = next(reader, None)
+    if not header:
+        raise RecordingError(f"{name}, line 1: empty file, expected a CSV header")
+    cols = {c.strip(): j for j, c in enumerate(header)}
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise RecordingError(f"{name}, line 1: header lacks {', '.join(missing)}")
+    wanted = list(need) + [c for c in optional if c in cols]
+    data = {c: [] for c in wanted}
+    for row in reader:
+        line = reader.line_num
+        if len(row) != len(header):
+            raise RecordingError(
+                f"{name}, line {line}: {len(row)} fields, the header has {len(header)}"
+                " (truncated or malformed)"
+            )
+        for c in wanted:
+            data[c].append(_number(row[cols[c]], name, line, c))
+    return {c: np.asarray(v, dtype=float) for c, v in data.items()}
+
+
 def read_recording(path: str | Path) -> Recording:
     """Read an excite CSV (or any recording with time_s, u_a2 or current_a, and position_m).
 
@@ -226,27 +251,11 @@ def read_recording(path: str | Path) -> Recording:
     except OSError as e:
         raise RecordingError(f"{path}: cannot open ({e.strerror})") from None
     with f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if not header:
-            raise RecordingError(f"{path}, line 1: empty file, expected a CSV header")
-        cols = {name.strip(): j for j, name in enumerate(header)}
-        need = ["time_s", "position_m", "u_a2" if "u_a2" in cols else "current_a"]
-        missing = [c for c in need if c not in cols]
-        if missing:
-            raise RecordingError(f"{path}, line 1: header lacks {', '.join(missing)}")
-        wanted = need + [c for c in ("band_hz", "phase", "ok") if c in cols]
-        data = {c: [] for c in wanted}
-        for row in reader:
-            line = reader.line_num
-            if len(row) != len(header):
-                raise RecordingError(
-                    f"{path}, line {line}: {len(row)} fields, the header has {len(header)}"
-                    " (truncated or malformed)"
-                )
-            for c in wanted:
-                data[c].append(_number(row[cols[c]], path, line, c))
-    return _as_recording(path, {c: np.asarray(v) for c, v in data.items()})
+        a = read_columns(f, path, ["time_s", "position_m"],
+                         ("u_a2", "current_a", "band_hz", "phase", "ok"))  # fmt: skip
+    if "u_a2" not in a and "current_a" not in a:
+        raise RecordingError(f"{path}, line 1: header lacks u_a2")
+    return _as_recording(path, a)
 
 
 def _as_recording(path, a: dict[str, np.ndarray]) -> Recording:

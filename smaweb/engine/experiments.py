@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -89,14 +89,30 @@ def _cost(job) -> float:
     return (1 + p.experiment.periods) / f
 
 
-def run_jobs(jobs, workers: int) -> list[dict]:
-    """Results in the order of ``jobs``; the longest runs start first so both cores stay busy."""
+def run_jobs(jobs, workers: int, progress=None) -> list[dict]:
+    """Results in the order of ``jobs``; the longest runs start first so both cores stay busy.
+
+    ``progress(done_s, total_s)``, if given, is called after each job with the simulated
+    seconds done so far and in all.
+    """
+    total, done = sum(_cost(j) for j in jobs), 0.0
     if workers <= 1:
-        return [_job(j) for j in jobs]
+        out = []
+        for j in jobs:
+            out.append(_job(j))
+            done += _cost(j)
+            if progress is not None:
+                progress(done, total)
+        return out
     order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i]))
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        futures = {i: ex.submit(_job, jobs[i]) for i in order}
-        return [futures[i].result() for i in range(len(jobs))]
+        futures = {ex.submit(_job, jobs[i]): i for i in order}
+        for fut in as_completed(futures):
+            done += _cost(jobs[futures[fut]])
+            if progress is not None:
+                progress(done, total)
+        by_index = {i: fut.result() for fut, i in futures.items()}
+        return [by_index[i] for i in range(len(jobs))]
 
 
 def conditions(name: str, p: Params) -> list:
@@ -148,16 +164,16 @@ def rows_of(name: str, jobs, out) -> list[dict]:
     return rows
 
 
-def run(names: list[str], p: Params, workers: int = 2) -> tuple[dict, dict]:
+def run(names: list[str], p: Params, workers: int = 2, progress=None) -> tuple[dict, dict]:
     """Run the experiments ``names`` in one pool; returns (result for the JSON, traces).
 
     One pool runs every job, so each experiment's ``wall_s`` is the pool's wall time shared
-    in proportion to its simulated seconds.
+    in proportion to its simulated seconds. ``progress``: see :func:`run_jobs`.
     """
     jobs = {name: conditions(name, p) for name in names}
     flat = [j for name in names for j in jobs[name]]
     t0 = time.perf_counter()
-    out = run_jobs(flat, workers)
+    out = run_jobs(flat, workers, progress)
     wall = time.perf_counter() - t0
     total = sum(_cost(j) for j in flat)
     result, traces, i = {}, {}, 0

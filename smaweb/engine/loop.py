@@ -221,12 +221,13 @@ class Engine:
         try:
             rec, _ = self.loop.step()
             end = self.time_fn()
-            d, T, xi = self._truth()
+            d, T, xi, v = self._truth()
             row = (
                 rec.t, deadline - self._wall0, start - deadline, end - start,
                 rec.r, rec.y, rec.u, rec.z1, rec.f1, rec.f2, rec.f3,
                 rec.d_model, rec.T_model, rec.xi_model, d, T, xi,
                 rec.compensated, rec.saturated, rec.cutoff, rec.fault, rec.ok, self.loop.stop,
+                rec.z2, rec.z3, rec.v_meas, rec.a_meas, rec.i_meas, v,
             )  # fmt: skip
             self.telemetry.append(row)
             self.steps += 1
@@ -237,11 +238,11 @@ class Engine:
             self._fault(e)
             return False
 
-    def _truth(self) -> tuple[float, float, float]:
+    def _truth(self) -> tuple[float, float, float, float]:
         if not self.simulated:
-            return NAN, NAN, NAN
+            return NAN, NAN, NAN, NAN
         pl = self.plant
-        return pl.state.d, pl.temperature_c, pl.xi
+        return pl.state.d, pl.temperature_c, pl.xi, pl.state.v
 
     def _fault(self, e: BaseException) -> None:
         tb = traceback.format_exc()

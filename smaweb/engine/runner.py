@@ -12,7 +12,6 @@ and every fault episode with the time it took to reach the safe state u = 0.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import signal
@@ -21,7 +20,7 @@ import threading
 import time
 from typing import NamedTuple
 
-from . import metrics
+from . import metrics, recorder
 from .loop import Engine
 from .params import Params
 from .plant import SimulatedPlant
@@ -31,8 +30,7 @@ from .telemetry import INDEX
 ENGINE_KEYS = ("steps", "overruns", "skipped", "late_p50_s", "late_p99_s", "compute_p99_s",
                "error")  # fmt: skip
 CONNECT_S = 5.0  # how long to wait for the rig's first handshake before running in safe state
-RECORD_FIELDS = ("wall", "t", "r", "y", "u", "z1", "f3", "ok", "saturated", "tel_seq", "cmd_seq",
-                 "state")  # fmt: skip
+RECORD_EXTRA = ("wall_s", "tel_seq", "cmd_seq", "state")  # rig-link columns of --record
 
 
 def make_plant(url: str, p: Params):
@@ -71,7 +69,7 @@ class Rec(NamedTuple):
     compute: float  # the step's duration, s (on a rig it includes the wait for telemetry)
 
 
-def run_engine(p: Params, plant, n_steps: int, stop: Stop) -> tuple[list, dict]:
+def run_engine(p: Params, plant, n_steps: int, stop: Stop, rec=None) -> tuple[list, dict]:
     """n_steps periods through the real-time Engine; rows (wall, Rec, tel_seq, cmd_seq, state),
     ``wall`` being the wall-clock time (``time.time``) at which the step began: its sample.
 
@@ -86,16 +84,18 @@ def run_engine(p: Params, plant, n_steps: int, stop: Stop) -> tuple[list, dict]:
 
     def listen(row: tuple) -> None:  # in the engine thread, right after each step
         if len(rows) < n_steps:
-            rec = Rec(*(row[i] for i in ix))
-            rows.append(
-                (
-                    time.time() - rec.compute,  # the wall time at which the step began
-                    rec,
-                    getattr(plant, "tel_seq", len(rows)),
-                    getattr(plant, "cmd_seq", len(rows)),
-                    getattr(plant, "state", "sim"),
-                )
+            r = Rec(*(row[i] for i in ix))
+            kept = (
+                time.time() - r.compute,  # the wall time at which the step began
+                r,
+                getattr(plant, "tel_seq", len(rows)),
+                getattr(plant, "cmd_seq", len(rows)),
+                getattr(plant, "state", "sim"),
             )
+            rows.append(kept)
+            if rec is not None:  # queued; the recorder's thread writes it (recorder.py)
+                state = kept[4] if isinstance(kept[4], str) else "sim"  # sim: .state is physics
+                rec.put(row, (f"{kept[0]:.6f}", kept[2], kept[3], state))
         if len(rows) >= n_steps:
             done.set()
 
@@ -158,15 +158,6 @@ def summarise(records: list, p: Params) -> dict:
     }
 
 
-def write_record(path: str, rows: list) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(RECORD_FIELDS)
-        for wall, r, tel, cmd, state in rows:
-            w.writerow((f"{wall:.6f}", f"{r.t:.6f}", r.r, r.y, r.u, r.z1, r.f3, int(r.ok),
-                        int(r.saturated), tel, cmd, state))  # fmt: skip
-
-
 def _clean(x):
     """JSON without NaN: a NaN or inf becomes null."""
     if isinstance(x, float) and not math.isfinite(x):
@@ -227,16 +218,19 @@ def main(args, params: Params) -> int:
     n = max(1, round(args.duration / params.loop.ts_s))
     t0 = time.monotonic()
     link = None
+    rec = None
+    if getattr(args, "record", None):  # written as the run goes, flushed every 0.25 s
+        rec = recorder.Recorder(args.record, params, source=args.rig, extra=RECORD_EXTRA)
     try:
-        rows, engine = run_engine(params, plant, n, stop)
+        rows, engine = run_engine(params, plant, n, stop, rec)
     finally:
         if hasattr(plant, "close"):
             link = plant.stats()
             plant.close()  # u = 0 to the rig, then the port closed
+        if rec is not None:
+            rec.close()
     out = report(rows, params, plant, time.monotonic() - t0, stop, engine, link)
     say(out["run"])
-    if getattr(args, "record", None):
-        write_record(args.record, rows)
     text = json.dumps(out, indent=1)
     print(text, flush=True)
     if args.json:

@@ -38,6 +38,12 @@ FIELDS = (
     "fault",
     "ok",
     "stop",  # 1 while STOP is latched
+    "z2",  # active-model velocity, m/s
+    "z3",  # active-model acceleration, m/s^2
+    "v_meas",  # measured velocity (backward difference of y), m/s
+    "a_meas",  # measured acceleration (second backward difference of y), m/s^2
+    "i_meas",  # measured current, A
+    "v_true",  # true plant velocity (NaN on a rig), m/s
 )
 INDEX = {name: i for i, name in enumerate(FIELDS)}
 

@@ -1,0 +1,64 @@
+"""Recording panel: Record / Stop, the file being written, and Download for the clicking browser.
+
+``session`` is the server's ``recorder.Session`` (duck-typed: ``start_named(name)``, ``stop()``,
+``status()``, ``files()``); the callbacks queue its calls on the panels' worker thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .common import Context
+from .worker import Worker
+
+
+@dataclass
+class RecordingPanel:
+    name: object
+    button: object
+    status_md: object
+    download: object
+
+    def update(self, status: dict) -> None:
+        """Show the state (publisher thread, about 5 Hz)."""
+        if status["recording"]:
+            text = (f"**recording** `{status['path']}`  \n{status['samples']} samples, "
+                    f"{status['seconds']:.1f} s")  # fmt: skip
+        elif status["path"]:
+            text = f"last recording: `{status['path']}`"
+        else:
+            text = "not recording"
+        if self.status_md.content != text:
+            self.status_md.content = text
+        label = "Stop recording" if status["recording"] else "Record"
+        if self.button.label != label:
+            self.button.label = label
+        self.download.disabled = status["path"] is None
+
+
+def build(ctx: Context, worker: Worker, session) -> RecordingPanel:
+    gui = ctx.server.gui
+    with gui.add_folder("Recording"):
+        hint = "in the recordings folder; empty: smaweb-<date>-<time>.csv"
+        name = gui.add_text("File name", initial_value="", hint=hint)
+        button = gui.add_button("Record", icon="player-record", color="red")
+        status_md = gui.add_markdown("not recording")
+        download = gui.add_button("Download recording", icon="download", disabled=True,
+                                  hint="the CSV and its JSON sidecar, to this browser")  # fmt: skip
+    panel = RecordingPanel(name, button, status_md, download)
+
+    def toggle(event) -> None:
+        if session.status()["recording"]:
+            path = session.stop()
+            ctx.notify(event, "Recording saved", str(path), color="green")
+        else:
+            session.start_named(name.value)
+        panel.update(session.status())
+
+    def send(event) -> None:
+        for fname, data in session.files():
+            event.client.send_file_download(fname, data, save_immediately=True)
+
+    button.on_click(lambda event: worker.submit(toggle, event, event=event))
+    download.on_click(lambda event: worker.submit(send, event, event=event))
+    return panel

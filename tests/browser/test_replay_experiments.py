@@ -1,0 +1,125 @@
+"""Issue 5, "What it must show": replay of two recordings and the Experiments tab, in a real
+headless Chromium on the real server (the shared ``dash`` page of conftest.py).
+
+The recordings are real files from the real Engine and Recorder (a fake clock, so 20 s of loop
+take a second or two); the page uploads them through the Replay tab's upload button.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import time
+
+import pytest
+from test_recorder import record  # tests/ is on sys.path (rootdir import of tests/browser)
+
+pytestmark = pytest.mark.browser
+
+RED_RE = re.compile(r"Reduction from A to B: ([0-9.\-]+) %")
+OVERRUNS_RE = re.compile(r"Overruns: (\d+)")
+PROGRESS_JS = """() => {
+  window.__progress = [];
+  const seen = () => document.querySelectorAll('[role=progressbar]').forEach(
+    e => window.__progress.push(Number(e.getAttribute('aria-valuenow'))));
+  new MutationObserver(seen).observe(document.body,
+    {attributes: true, subtree: true, attributeFilter: ['aria-valuenow']});
+}"""
+
+
+def err_track_mm(path) -> float:
+    """Err_track (21) from the file alone: mean |y - r| over the valid rows, in mm."""
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["ok"] == "1"]
+    return (
+        1e3 * sum(abs(float(r["position_m"]) - float(r["reference_m"])) for r in rows) / len(rows)
+    )
+
+
+def upload(dash, path) -> None:
+    dash.page.get_by_role("tab", name="Replay").click()
+    dash.page.locator("input[type=file]").set_input_files(str(path))
+
+
+def overruns(dash) -> int:
+    return int(dash.wait_until(lambda: OVERRUNS_RE.search(dash.text()), "overruns")[1])
+
+
+@pytest.fixture(scope="module")
+def two_recordings(tmp_path_factory):
+    d = tmp_path_factory.mktemp("replay")
+    # the paper's comparison: plain SFC then AM-SFC, default plant, 20 s each from rest
+    sfc = record(d / "sfc.csv", ["controller.compensation=false"], seconds=20.0)
+    am = record(d / "amsfc.csv", ["controller.compensation=true"], seconds=20.0)
+    return sfc, am
+
+
+def test_two_recordings_overlaid_with_the_reduction_from_the_files(dash, two_recordings):
+    sfc, am = two_recordings
+    dash.page.get_by_role("tab", name="Replay").click()
+    dash.click("Clear replay")
+    upload(dash, sfc)
+    dash.wait_until(lambda: "sfc.csv" in dash.text(), "recording A to load")
+    upload(dash, am)
+    m = dash.wait_until(lambda: RED_RE.search(dash.text()), "the reduction to show")
+    e_sfc, e_am = err_track_mm(sfc), err_track_mm(am)
+    expected = 100.0 * (1.0 - e_am / e_sfc)  # Tables 1-3's "reduced", computed here
+    # shown with 2 decimals: equal to the file's value up to the rounding (0.005)
+    assert abs(float(m[1]) - expected) <= 0.005 + 1e-9, (m[1], expected)
+    assert f"{e_sfc:.4f} mm" in dash.text() and f"{e_am:.4f} mm" in dash.text()
+    data = dash.wait_until(lambda: (c := dash.chart("Replay: position (mm)")) and len(c[0]) > 2
+                           and c, "the replay chart")  # fmt: skip
+    x, r_a, y_a, r_b, y_b = data  # t, then r and y of A, r and y of B (panels/replay.py)
+    assert len(x) <= 300  # decimated: 2 x 150 buckets (panels/charts.BUCKETS)
+    assert y_a != y_b and max(y_a) > min(y_a)  # two different runs, overlaid on one time axis
+    assert r_a == pytest.approx(r_b)  # same reference (22) in both
+
+
+def test_a_malformed_upload_is_refused_by_line_and_nothing_is_lost(dash, two_recordings,
+                                                                    tmp_path):  # fmt: skip
+    before = RED_RE.search(dash.text())
+    lines = two_recordings[0].read_text().splitlines()
+    bad = tmp_path / "cut.csv"
+    bad.write_text("\n".join(lines[:30]) + "\n" + lines[30][:25] + "\n")  # cut in line 31
+    t0 = dash.readouts().t_s
+    upload(dash, bad)
+    note = dash.wait_until(lambda: "Recording refused" in dash.text() and dash.text(),
+                           "the refusal notification")  # fmt: skip
+    assert "cut.csv, line 31:" in note and "truncated or malformed" in note
+    assert RED_RE.search(dash.text())[0] == before[0]  # both loaded recordings still shown
+    dash.wait_until(lambda: dash.readouts().t_s > t0 + 1.0, "the live loop to go on")
+    dash.close_notifications()
+
+
+def test_table2_runs_in_the_background_with_zero_overruns(dash):
+    page = dash.page
+    page.get_by_role("tab", name="Experiments").click()
+    dash.select("Experiment", "Table 2 (frequencies)")
+    dash.set_number("Periods measured", 1)  # short config for the test: 1 measured period
+    page.evaluate(PROGRESS_JS)
+    n0, w0 = overruns(dash), time.monotonic()
+    dash.click("Run experiment")
+    dash.wait_until(lambda: "done:" in dash.text() or "failed" in dash.text(),
+                    "the experiment to finish", timeout=120)  # fmt: skip
+    n1, wall = overruns(dash), time.monotonic() - w0
+    text = dash.text()
+    assert "done:" in text, text[-2000:]
+    seen = page.evaluate("window.__progress")
+    # the bar advanced: values strictly between 0 and 100 were shown, ending at 100 %
+    assert any(0 < v < 100 for v in seen) and seen[-1] == 100, seen
+    assert "Table 2" in text and all(f in text for f in ("1/10", "1/20", "1/30"))
+    assert page.locator("img[src^='data:image/png']").count() >= 1  # Fig. 7
+    with page.expect_download() as dl:
+        dash.click("Download JSON")
+    result = json.loads(open(dl.value.path()).read())  # noqa: SIM115
+    assert len(result["table2"]["rows"]) == 3  # Table 2's three frequencies
+    if n1 > n0:
+        # the live loop overran: was it the experiment? The same time without one says.
+        b0 = overruns(dash)
+        time.sleep(wall)
+        b1 = overruns(dash)
+        if b1 > b0:
+            pytest.skip(f"machine overloaded: the idle loop overran {b1 - b0} times in "
+                        f"{wall:.0f} s too (experiment: {n1 - n0})")  # fmt: skip
+    assert n1 == n0, f"{n1 - n0} overruns of the live loop while table2 ran"

@@ -1,0 +1,162 @@
+"""Issue 5, items 1 and 2: recordings survive a SIGKILL; malformed files are refused by line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from smaweb.engine import params, recorder
+from smaweb.engine.excite import RecordingError
+from smaweb.engine.loop import Engine
+
+ROOT = Path(__file__).resolve().parents[1]
+TS = 0.005  # loop.ts_s default
+KILL_AFTER_S = 3.0  # recorded seconds before the kill: several flushes (recorder.FLUSH_S 0.25 s)
+
+
+def fake_clock_engine(p):
+    """An Engine on a fake clock: run_for() goes as fast as the machine, exactly repeatable."""
+    clock = [0.0]
+    return Engine(p, time_fn=lambda: clock[0],
+                  sleep_fn=lambda s: clock.__setitem__(0, clock[0] + s))  # fmt: skip
+
+
+def record(path: Path, sets=(), seconds: float = 4.0, between=None) -> Path:
+    """A recording written by the real Recorder from the real Engine (fake clock)."""
+    p = params.load(None, list(sets))
+    eng = fake_clock_engine(p)
+    rec = recorder.Recorder(path, p, source="sim", params_fn=lambda: eng.params)
+    eng.add_listener(rec.put)
+    eng.run_for(seconds / 2)
+    if between is not None:
+        between(eng)
+    eng.run_for(seconds / 2)
+    rec.close()
+    return path
+
+
+def rows_of(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_sigkill_mid_run_loses_at_most_the_last_second(tmp_path):
+    path = tmp_path / "run.csv"
+    cmd = [sys.executable, "-m", "smaweb", "run", "--rig", "sim", "--duration", "30",
+           "--record", str(path)]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        t_end = time.monotonic() + 60.0  # generous bound for a loaded machine
+        while time.monotonic() < t_end and proc.poll() is None:
+            n = path.read_bytes().count(b"\n") - 1 if path.exists() else 0
+            if n * TS >= KILL_AFTER_S:
+                break
+            time.sleep(0.05)
+        time.sleep(0.13)  # land between two flushes
+        killed = time.time()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL  # it was killed, not finished (30 s run)
+    rows = rows_of(path)  # the CSV parses: every line has every field
+    header = list(rows[0])
+    assert header[: len(recorder.COLUMNS)] == [c for c, *_ in recorder.COLUMNS]
+    assert all(None not in r and None not in r.values() for r in rows)  # no short line
+    t = [float(r["time_s"]) for r in rows]
+    # time continuity: one row per 5 ms period (loop.ts_s), none missing, none twice
+    assert all(abs(b - a - TS) < 1e-9 for a, b in zip(t, t[1:], strict=False))
+    assert len(rows) == round(t[-1] / TS) + 1
+    # every sample up to at most 1 s before the kill (issue 5): the last one written began
+    # (its wall_s, the wall clock at the start of the step) no more than 1 s before the kill
+    last_wall = float(rows[-1]["wall_s"])
+    assert killed - last_wall <= 1.0, (killed - last_wall, len(rows))
+    # and the run had produced samples for the whole time since the first one: the sample count
+    # matches the wall time the loop ran, less periods the engine skipped (none at x1 on a
+    # machine that keeps up; reported, not asserted: that is the machine's timing)
+    ran = last_wall - float(rows[0]["wall_s"])
+    print(f"{len(rows)} samples, {ran:.2f} s of wall time, lost {killed - last_wall:.3f} s")
+    assert {r["controller"] for r in rows} <= {"AM-SFC", "SFC"}
+    assert all(r[f] in ("0", "1") for r in rows for f in recorder.FLAGS)
+    side = json.loads(recorder.sidecar_path(path).read_text())
+    complete(side, params.load(None, []), header)
+    assert side["end_time"] is None  # killed: never closed
+
+
+def complete(side: dict, p, header: list[str]) -> None:
+    """Every parameter, the gains, the seed, the version and the start time; units of columns."""
+    assert side["params"] == params.to_dict(p)  # every section and key, as in force
+    assert side["gains"]["k1"] == p.controller.k1 and side["gains"]["k3"] == p.controller.k3
+    # the steady Kalman gain of the full measurement: 6 states x 3 measurements (estimator.py)
+    assert len(side["gains"]["kalman_steady"]) == 6 and len(side["gains"]["kalman_steady"][0]) == 3
+    assert side["seed"] == p.loop.seed and side["ts_s"] == p.loop.ts_s
+    assert side["version"] and side["start_time"].startswith("20")
+    assert set(side["columns"]) == set(header)
+    assert side["columns"]["position_m"]["unit"] == "m"
+
+
+def test_parameter_changes_and_a_reset_are_in_the_recording(tmp_path):
+    def change(eng):
+        eng.submit("set", {"controller.compensation": False})
+        eng.submit("reset")
+
+    path = record(tmp_path / "r.csv", seconds=2.0, between=change)
+    rows = rows_of(path)
+    t = [float(r["time_s"]) for r in rows]
+    # 2 s at 5 ms: 400 rows; time_s stays continuous over the reset (loop_time_s restarts)
+    assert len(rows) == 400 and all(abs(b - a - TS) < 1e-9 for a, b in zip(t, t[1:], strict=False))
+    assert float(rows[200]["loop_time_s"]) == 0.0  # the reset, after 1 s = 200 rows
+    assert rows[199]["controller"] == "AM-SFC" and rows[200]["controller"] == "SFC"
+    side = json.loads(recorder.sidecar_path(path).read_text())
+    # the change is noted at the first sample taken under it (row 200, t = 1.0 s)
+    assert side["changes"] == [{"time_s": pytest.approx(1.0), "values":
+                                {"controller.compensation": False}}]  # fmt: skip
+    assert side["samples"] == 400 and side["end_time"]
+
+
+BAD = {  # name: (content after a good header and 3 good rows, the message expected)
+    "truncated": ("0.015,0.0", "line 5: 2 fields, the header has 3"),
+    "not a number": ("0.015,abc,0.006", "line 5: reference_m = 'abc' is not a number"),
+    "time back": ("0.001,0.006,0.006", "line 5: time_s does not increase"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_malformed_recording_names_the_line(tmp_path, case):
+    body, message = BAD[case]
+    text = "time_s,reference_m,position_m\n0,0.006,0.006\n0.005,0.006,0.006\n0.01,0.006,0.006\n"
+    path = tmp_path / "bad.csv"
+    path.write_text(text + body + "\n")
+    with pytest.raises(RecordingError, match=message):
+        recorder.read(path)
+    with pytest.raises(RecordingError, match=message):  # as an upload
+        recorder.read(path.read_bytes(), "bad.csv")
+
+
+def test_header_and_encoding_errors_name_line_1(tmp_path):
+    with pytest.raises(RecordingError, match="line 1: header lacks reference_m"):
+        recorder.read(b"time_s,position_m\n0,0\n", "x.csv")
+    with pytest.raises(RecordingError, match="line 2: not UTF-8"):
+        recorder.read(b"time_s,reference_m,position_m\n\xff\xfe\n", "x.csv")
+
+
+def test_serve_replay_of_a_malformed_file_exits_2_naming_the_line(tmp_path):
+    good = record(tmp_path / "good.csv", seconds=0.1)
+    lines = good.read_text().splitlines()
+    bad = tmp_path / "cut.csv"
+    bad.write_text("\n".join(lines[:11]) + "\n" + lines[11][:40] + "\n")  # killed mid-line 12
+    cmd = [sys.executable, "-m", "smaweb", "serve", "--port", "0", "--replay", str(good),
+           "--replay", str(bad)]  # fmt: skip
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert f"{bad}, line 12:" in r.stderr and "truncated or malformed" in r.stderr, r.stderr
