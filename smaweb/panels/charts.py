@@ -16,6 +16,7 @@ import viser.uplot as up
 from .common import Context
 
 BUCKETS = 150  # min/max pairs per series: 300 points per series on the wire
+OTHER_TABS_EVERY = 3  # charts outside the first tab at a third of the publisher rate
 MM = 1e3
 
 
@@ -113,14 +114,23 @@ def _make_chart(gui, title: str, unit: str, series: tuple[Series, ...]):
 class ChartsPanel:
     panel: object
     readouts: object
-    charts: list  # (handle, series) pairs
+    charts: list  # (handle, series, tab) triples
+    frames: int = 0
 
     def update(self, snap: dict[str, np.ndarray]) -> None:
-        """Decimate and assign every chart (call inside ``server.atomic()``)."""
+        """Decimate and assign the charts (call inside ``server.atomic()``).
+
+        The first tab's charts go out every call; the other tabs' every ``OTHER_TABS_EVERY``-th
+        (the server cannot see which tab a browser shows, and each assignment is a message).
+        """
         t = snap["t"]
         if t.size < 2:
             return
-        for handle, series in self.charts:
+        first = next(iter(CHARTS))
+        self.frames += 1
+        for handle, series, tab in self.charts:
+            if tab != first and self.frames % OTHER_TABS_EVERY:
+                continue
             x, ys = decimate(t, [np.asarray(fn(snap), dtype=float) for _, _, fn in series])
             handle.data = (x, *ys)
 
@@ -136,7 +146,7 @@ def build(ctx: Context, width: float = 640.0) -> ChartsPanel:
     for tab, specs in CHARTS.items():
         with panel.add_tab(tab, icon="chart-line"):
             for title, unit, series in specs:
-                charts.append((_make_chart(gui, title, unit, series), series))
+                charts.append((_make_chart(gui, title, unit, series), series, tab))
     top = gui.add_panel()
     with top.add_tab("Readouts", icon="gauge"):
         readouts = gui.add_markdown("waiting for data")
