@@ -38,6 +38,7 @@ def test_compensation_off_raises_err_track_and_on_brings_it_down(dash):
         # the start-up transient (from rest at -58.9 mm to the 2..10 mm reference) is over by
         # t = 15 s (a fake-clock run of the default plant); then a full 10 s AM-SFC window
         dash.wait_until(lambda: (r := dash.readouts()) and r.t_s > 25 and r, "t > 25 s")
+        # a full window: the 10 s plot window less one 5 ms sample and rounding to 0.1 s
         am = dash.wait_until(lambda: (r := dash.readouts()) and r.controller == "AM-SFC"
                              and r.span_s >= 9.9 and r, "a full AM-SFC window")  # fmt: skip
         dash.click_checkbox("Compensation (AM-SFC)")
@@ -76,6 +77,7 @@ def _current_after(data, t_from: float) -> list[float]:
 
 def test_stop_drops_current_to_zero(dash):
     dash.select("Plot window", "10 s")  # 67 ms buckets (10 s / 150, panels/charts.BUCKETS)
+    # 0.01 A: clearly heating (the cap is 0.4 A; at u = 0 the readout shows 0.000 A)
     dash.wait_until(lambda: (r := dash.readouts()) and r.i_a > 0.01, "the wire to be heated")
     # the newest sample time the page shows when the click lands (x1: simulation = real time)
     dash.page.evaluate(MARK_CLICK_JS, "Current i (A), saturated shaded")
