@@ -11,6 +11,12 @@ Public API (the dashboard, ``smaweb run`` and the rig all go through it)::
     eng.status()                     # dict: steps, t_s, overruns, late_p99_s, error, ...
     eng.stop()                       # ends the thread and commands u = 0
     eng.run_for(10.0)                # headless: 10 s of loop time in the caller's thread
+    eng.add_listener(fn)             # fn(row) after every step, in the engine thread
+    eng.params, eng.running, eng.error, eng.paused, eng.steps, eng.overruns   # read-only
+    eng.telemetry                    # the ring buffer (telemetry.Telemetry); snapshot() copies
+
+``eng.loop`` (the ``ClosedLoop``) and ``eng.plant`` belong to the engine thread while it runs:
+change them only through commands.
 
 ``plant`` is anything with the ``PlantInterface`` (``SimulatedPlant`` by default, the serial
 rig later); ``simulated`` (default: the plant is a ``SimulatedPlant``) allows pause,
