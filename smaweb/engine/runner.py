@@ -83,19 +83,19 @@ def run_engine(p: Params, plant, n_steps: int, stop: Stop, rec=None) -> tuple[li
     ix = [INDEX[f] for f in Rec._fields]
 
     def listen(row: tuple) -> None:  # in the engine thread, right after each step
+        r = Rec(*(row[i] for i in ix))
+        kept = (
+            time.time() - r.compute,  # the wall time at which the step began
+            r,
+            getattr(plant, "tel_seq", len(rows)),
+            getattr(plant, "cmd_seq", len(rows)),
+            getattr(plant, "state", "sim"),
+        )
+        if rec is not None:  # every step taken, also one past n_steps: its command went out
+            state = kept[4] if isinstance(kept[4], str) else "sim"  # sim: .state is physics
+            rec.put(row, (f"{kept[0]:.6f}", kept[2], kept[3], state))  # queued (recorder.py)
         if len(rows) < n_steps:
-            r = Rec(*(row[i] for i in ix))
-            kept = (
-                time.time() - r.compute,  # the wall time at which the step began
-                r,
-                getattr(plant, "tel_seq", len(rows)),
-                getattr(plant, "cmd_seq", len(rows)),
-                getattr(plant, "state", "sim"),
-            )
             rows.append(kept)
-            if rec is not None:  # queued; the recorder's thread writes it (recorder.py)
-                state = kept[4] if isinstance(kept[4], str) else "sim"  # sim: .state is physics
-                rec.put(row, (f"{kept[0]:.6f}", kept[2], kept[3], state))
         if len(rows) >= n_steps:
             done.set()
 
