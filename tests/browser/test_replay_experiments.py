@@ -89,7 +89,6 @@ def test_a_malformed_upload_is_refused_by_line_and_nothing_is_lost(dash, two_rec
     assert "cut.csv, line 31:" in note and "truncated or malformed" in note
     assert RED_RE.search(dash.text())[0] == before[0]  # both loaded recordings still shown
     dash.wait_until(lambda: dash.readouts().t_s > t0 + 1.0, "the live loop to go on")
-    dash.close_notifications()
 
 
 def test_table2_runs_in_the_background_with_zero_overruns(dash):
