@@ -7,6 +7,7 @@ take a second or two); the page uploads them through the Replay tab's upload but
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import re
@@ -14,6 +15,8 @@ import time
 
 import pytest
 from test_recorder import record  # tests/ is on sys.path (rootdir import of tests/browser)
+
+from .conftest import ROOT
 
 pytestmark = pytest.mark.browser
 
@@ -122,3 +125,29 @@ def test_table2_runs_in_the_background_with_zero_overruns(dash):
             pytest.skip(f"machine overloaded: the idle loop overran {b1 - b0} times in "
                         f"{wall:.0f} s too (experiment: {n1 - n0})")  # fmt: skip
     assert n1 == n0, f"{n1 - n0} overruns of the live loop while table2 ran"
+
+
+REC_RE = re.compile(r"recording (recordings/\S+\.csv)\s+(\d+) samples")
+
+
+def test_record_button_writes_the_file_and_download_answers_this_page(dash):
+    dash.click("Record")
+    path, n = dash.wait_until(lambda: (m := REC_RE.search(dash.text())) and int(m[2]) > 200
+                              and (m[1], int(m[2])), "a second of samples")  # fmt: skip
+    try:
+        dash.click("Stop recording")
+        dash.wait_until(lambda: f"last recording: {path}" in dash.text(), "the recording to end")
+        with dash.page.expect_download() as dl:
+            dash.click("Download recording")
+        with open(dl.value.path(), newline="") as f:
+            got = list(csv.DictReader(f))
+        # the CSV sent to this page is the file the server wrote, at least as long as shown
+        # while recording, one row per 5 ms period (loop.ts_s) with time continuous
+        assert dl.value.suggested_filename == path.split("/")[-1] and len(got) >= n
+        t = [float(r["time_s"]) for r in got]
+        assert all(abs(b - a - 0.005) < 1e-9 for a, b in zip(t, t[1:], strict=False))
+    finally:
+        for p in (ROOT / path, (ROOT / path).with_suffix(".json")):
+            p.unlink(missing_ok=True)  # the shared server runs in the repository (conftest.py)
+        with contextlib.suppress(OSError):
+            (ROOT / path).parent.rmdir()  # the recordings folder, if nothing else is in it
