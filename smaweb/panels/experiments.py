@@ -34,8 +34,9 @@ class ExperimentsPanel:
         h = self.handles
         self.figures = {p.name: p.read_bytes() for p in paths}
         self.result_json = result_json
-        imgs = "\n\n".join(
-            f"![{name}](data:image/png;base64,{base64.b64encode(png).decode()})"
+        imgs = "\n\n".join(  # raw HTML: maw overrides viser's 240 px cap on markdown images
+            f'<img alt="{name}" maw="100%" src="data:image/png;base64,'
+            f'{base64.b64encode(png).decode()}" />'
             for name, png in self.figures.items()
         )
         h["result"].content = f"```\n{table}\n```\n{note}\n\n{imgs}"
