@@ -10,6 +10,7 @@ Public API (the dashboard, ``smaweb run`` and the rig all go through it)::
     eng.snapshot(seconds=30.0)       # dict field -> np.ndarray copies, see telemetry.FIELDS
     eng.status()                     # dict: steps, t_s, overruns, late_p99_s, error, ...
     eng.stop()                       # ends the thread and commands u = 0
+    eng.halt()                       # from a listener: no step after this one
     eng.run_for(10.0)                # headless: 10 s of loop time in the caller's thread
     eng.add_listener(fn)             # fn(row) after every step, in the engine thread
     eng.params, eng.running, eng.error, eng.paused, eng.steps, eng.overruns   # read-only
@@ -141,6 +142,11 @@ class Engine:
             self._thread.join(timeout)
             self._thread = None
         self._zero()
+
+    def halt(self) -> None:
+        """End the thread after the step in progress (a listener may call it); ``stop()``
+        still joins it and commands u = 0."""
+        self._halt.set()
 
     def submit(self, cmd: Command | str, value: Any = None) -> Future:
         """Queue a command for the next gap between steps; the Future resolves when applied."""

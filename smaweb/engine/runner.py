@@ -91,12 +91,13 @@ def run_engine(p: Params, plant, n_steps: int, stop: Stop, rec=None) -> tuple[li
             getattr(plant, "cmd_seq", len(rows)),
             getattr(plant, "state", "sim"),
         )
-        if rec is not None:  # every step taken, also one past n_steps: its command went out
+        if rec is not None:  # every step taken (the engine halts at n_steps)
             state = kept[4] if isinstance(kept[4], str) else "sim"  # sim: .state is physics
             rec.put(row, (f"{kept[0]:.6f}", kept[2], kept[3], state))  # queued (recorder.py)
         if len(rows) < n_steps:
             rows.append(kept)
         if len(rows) >= n_steps:
+            eng.halt()  # no step n + 1: every command sent is in the rows and the record
             done.set()
 
     eng.add_listener(listen)
