@@ -33,7 +33,7 @@ def step_cost_us(p, steady: bool, batches: int = 15, per: int = 400) -> float:
 
 
 def solve_ivp_advance(s: plant.WireState, u: float, dt: float, w: sma.Wire) -> plant.WireState:
-    """One sample by solve_ivp (Radau: the mechanics are stiff), the way one would first write it."""
+    """One sample by solve_ivp (Radau: the mechanics are stiff), as one would first write it."""
     T = w.T_amb + s.x1
     rate = sma.heat_rate(s.x1, sma.xi_of(T, s.branch, w), u, w)
     b = sma.switched(s.branch, rate > 0.0, T, w) if rate != 0.0 else s.branch
@@ -87,8 +87,10 @@ def main() -> None:
     result, _ = experiments.run(["table1", "table2", "table3"], p, workers=2)
     wall = time.perf_counter() - t0
     sim = sum(r["simulated_s"] for r in result.values())
-    print(f"experiment all: {sim:.0f} simulated s in {wall:.2f} s wall on 2 workers: "
-          f"{sim / wall:.0f}x real time")  # fmt: skip
+    print(
+        f"experiment all: {sim:.0f} simulated s in {wall:.2f} s wall on 2 workers: "
+        f"{sim / wall:.0f}x real time"
+    )
 
 
 if __name__ == "__main__":
