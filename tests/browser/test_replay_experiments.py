@@ -117,9 +117,10 @@ def test_table2_runs_in_the_background_with_zero_overruns(dash):
     result = json.loads(open(dl.value.path()).read())  # noqa: SIM115
     assert len(result["table2"]["rows"]) == 3  # Table 2's three frequencies
     if n1 > n0:
-        # the live loop overran: was it the experiment? The same time without one says.
-        b0 = overruns(dash)
-        time.sleep(wall)
+        # the live loop overran: was it the experiment? The same time without one, with the
+        # page read as often (wait_until reads the whole page's text every 0.1 s), says.
+        b0, t_end = overruns(dash), time.monotonic() + wall
+        dash.wait_until(lambda: time.monotonic() > t_end and dash.text(), "the same time")
         b1 = overruns(dash)
         if b1 > b0:
             pytest.skip(f"machine overloaded: the idle loop overran {b1 - b0} times in "
