@@ -169,14 +169,16 @@ def test_position_only_measurement_still_compensates():
 
 
 class FlakyPlant(SimulatedPlant):
-    """The simulated plant with 40 periods (0.2 s) without a valid sample, as a link outage."""
+    """The simulated plant with ``gap`` periods from period 4600 without a valid sample."""
+
+    gap = 40  # 0.2 s: a lost link
 
     def sample(self):
         import dataclasses
 
         s = super().sample()
         k = round(self.t_s / self.ts_s)
-        return dataclasses.replace(s, ok=False) if 4600 <= k < 4640 else s
+        return dataclasses.replace(s, ok=False) if 4600 <= k < 4600 + self.gap else s
 
 
 def test_an_outage_gives_u_zero_and_the_resume_has_no_jump():
@@ -189,3 +191,20 @@ def test_an_outage_gives_u_zero_and_the_resume_has_no_jump():
     assert np.all(u[4600:4640] == 0.0) and np.all(raw[4600:4640] == 0.0)  # safe during it
     assert raw[4640] > 0.03  # without the transfer u jumps back (measured 0.042 A^2)
     assert np.max(np.abs(np.diff(u[4639:4800]))) < 0.1 * raw[4640]  # with it: a ramp from 0
+
+
+def test_a_late_sample_zeroes_u_for_its_period_only():
+    """Gaps shorter than OUTAGE_PERIODS (late telemetry on a busy link) are not a lost link:
+    u = 0 while they last, then the law goes on at once, without a ramp from zero."""
+
+    class Late(FlakyPlant):
+        gap = 2
+
+    p = params.with_values(P, {"controller.bumpless_s": 0.3})
+    ref = ClosedLoop(p, SimulatedPlant(p), steady=True)
+    late = ClosedLoop(p, Late(p), steady=True)
+    u_ref = np.array([ref.step()[0].u for _ in range(4700)])
+    u = np.array([late.step()[0].u for _ in range(4700)])
+    assert np.all(u[4600:4602] == 0.0)
+    # right after the gap u is back near the undisturbed run's (a ramp would start at 0)
+    assert abs(u[4602] - u_ref[4602]) < 0.25 * u_ref[4602]

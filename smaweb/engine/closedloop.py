@@ -16,6 +16,11 @@ from .params import Params
 from .plant import Encoder, PlantInterface
 from .reference import reference
 
+# An outage of this many periods without a valid sample (50 ms, the device watchdog's time)
+# counts as a lost link: the command then ramps up from zero and the filter restarts from the
+# first sample after it. A shorter gap only zeroes u for the periods it lasts.
+OUTAGE_PERIODS = 10
+
 
 class StepRecord(NamedTuple):
     t: float  # time of the sample, s
@@ -70,7 +75,7 @@ class ClosedLoop:
         self.t0: float | None = None
         self.t_last: float | None = None
         self.u_last = 0.0
-        self.ok_last = True
+        self.bad_run = 0  # periods in a row without a valid sample
         self.y_last = self.model.state.d
 
     def retune(self, p: Params) -> None:
@@ -108,16 +113,23 @@ class ClosedLoop:
         t = s.t_s - self.t0
         ok = s.ok and math.isfinite(s.position_m)
         y = s.position_m if ok else self.y_last
-        if ok and not self.ok_last:  # back after an outage: restart the differences there
+        if ok and self.bad_run >= OUTAGE_PERIODS:  # back after an outage: restart from here
             self.diff = Differencer(self.ts)
             self.am.set_state([y, 0.0, 0.0, *self.am.x[3:]])
-        self.ok_last, self.y_last = ok, y
+        self.bad_run = 0 if ok else self.bad_run + 1
+        self.y_last = y
         z1_prior = self.am.x_prior[0]
         Y = self.diff(y)
         self.am.update(Y)  # (13) update
         r = reference(t, self.params.reference)
         dec = self.law.decide(
-            r, self.model, self.am.z, self.am.f, stop=self.stop or not ok, u_open=u_open
+            r,
+            self.model,
+            self.am.z,
+            self.am.f,
+            u_open=u_open,
+            skip=not ok,
+            stop=self.stop or self.bad_run >= OUTAGE_PERIODS,
         )
         self.plant.command(dec.u)
         self.am.predict(dec.v)  # (13) predict with the input the model expects under u

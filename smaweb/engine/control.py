@@ -86,12 +86,13 @@ class ControlLaw:
         from_position = compensated and p.phase_from == "position"
         return linearize.command(v, x, s.branch, model.wire, p.u_max, p.gamma_min, from_position)
 
-    def decide(self, r, model: ReferenceModel, z, f, *, stop: bool = False, u_open=None):
+    def decide(self, r, model: ReferenceModel, z, f, *, stop=False, skip=False, u_open=None):
         """The command to apply this period; ``u_open`` bypasses the law (open loop).
 
-        A switch between SFC and AM-SFC, and the end of a forced zero (STOP released, the link
-        back, the model cooled below the cut-off), start from the last applied u: the offset
-        from there to the law's command decays with ``bumpless_s``, so u never jumps.
+        ``stop`` (STOP, a lost link) and ``skip`` (one period without a valid sample) both give
+        u = 0. A switch between SFC and AM-SFC and the end of a stop (STOP released, the link
+        back, the model cooled below the cut-off) start from the last applied u: the offset from
+        there to the law's command decays with ``bumpless_s``, so u never jumps.
         """
         p = self.p
         compensated = p.compensation
@@ -114,7 +115,7 @@ class ControlLaw:
         self.was_forced = forced
         if not math.isfinite(u):
             self.fault = True
-        if self.fault or forced:
+        if self.fault or forced or skip:
             u = 0.0
         u = min(max(u, 0.0), p.u_max)  # the current cap holds in every mode
         s = model.state
