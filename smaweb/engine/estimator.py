@@ -14,8 +14,6 @@ observable; the position mode keeps ``(z1, z2, z3, f3)`` and f3 carries the whol
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
@@ -148,10 +146,3 @@ class ActiveModel:
         if self.full:
             return self.x[3], self.x[4], self.x[5]
         return 0.0, 0.0, self.x[3]
-
-    @property
-    def gain(self) -> np.ndarray:
-        return self.K_ss if self.steady else self.kf.K
-
-    def finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.x)

@@ -22,8 +22,3 @@ def saturation_pct(saturated) -> float:
     """Share of steps in which u was clipped to 0 or u_max, in percent."""
     s = np.asarray(saturated, dtype=bool)
     return 100.0 * float(s.mean()) if s.size else float("nan")
-
-
-def after_warmup(t, warmup_s: float) -> np.ndarray:
-    """Mask of the samples after the warm-up (the first reference period is discarded)."""
-    return np.asarray(t) >= warmup_s

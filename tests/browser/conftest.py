@@ -71,24 +71,25 @@ def browser_context(tmp_path_factory):
         ctx.close()
 
 
-@pytest.fixture(scope="session")
-def dash(server_url, browser_context):
-    """One page on the dashboard, shared by the tests (they restore what they change)."""
+def _open_dash(server_url, browser_context):
     from .page import Dash
 
     page = browser_context.new_page()
     d = Dash(page, server_url)
     d.open()
+    return d
+
+
+@pytest.fixture(scope="session")
+def dash(server_url, browser_context):
+    """One page on the dashboard, shared by the tests (they restore what they change)."""
+    d = _open_dash(server_url, browser_context)
     yield d
-    page.close()
+    d.page.close()
 
 
 @pytest.fixture
 def second_page(server_url, browser_context):
-    from .page import Dash
-
-    page = browser_context.new_page()
-    d = Dash(page, server_url)
-    d.open()
+    d = _open_dash(server_url, browser_context)
     yield d
-    page.close()
+    d.page.close()
