@@ -256,9 +256,16 @@ def read_replays(paths) -> list:
     return [recorder.read(path) for path in paths]
 
 
-def _terminate(signum, frame) -> None:
-    """SIGTERM (kill, systemd, docker stop) ends the server like Ctrl-C: u = 0, then exit."""
-    raise KeyboardInterrupt
+def stop_on_signals() -> threading.Event:
+    """Ctrl-C and SIGTERM (kill, systemd, docker stop) set the returned event.
+
+    The handler raises nothing: an exception delivered at an arbitrary bytecode (inside a print,
+    between two cleanup calls) could skip the shutdown that puts u = 0. The main loop polls it.
+    """
+    requested = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: requested.set())
+    return requested
 
 
 def main(args, p: params_mod.Params) -> int:
@@ -278,7 +285,6 @@ def main(args, p: params_mod.Params) -> int:
         print(f"smaweb: --replay: {e}", file=sys.stderr)
         return 2
     sys.setswitchinterval(5e-4)  # the engine thread waits at most 0.5 ms for the GIL
-    signal.signal(signal.SIGTERM, _terminate)
     plant_ = open_plant(args, p)
     paced = getattr(plant_, "paced", False)  # the rig's command() waits for the device clock
     engine = Engine(p, plant_, sleep_fn=(lambda s: None) if paced else time.sleep)
@@ -295,16 +301,15 @@ def main(args, p: params_mod.Params) -> int:
         print(f"smaweb: port {port} on {host} is in use; choose another with --port",
               file=sys.stderr)  # fmt: skip
         return 2
-    engine.start()
-    dash.start()
-    shown = f"[{host}]" if ":" in host else host
-    print(f"smaweb: dashboard at http://{shown}:{dash.port}/  (Ctrl-C to stop)", flush=True)
+    stop_requested = stop_on_signals()
     try:
-        while engine.running:
-            time.sleep(0.5)
-        return 1
-    except KeyboardInterrupt:
-        return 0
+        engine.start()
+        dash.start()
+        shown = f"[{host}]" if ":" in host else host
+        print(f"smaweb: dashboard at http://{shown}:{dash.port}/  (Ctrl-C to stop)", flush=True)
+        while engine.running and not stop_requested.wait(0.2):
+            pass
+        return 0 if stop_requested.is_set() else 1
     finally:
         engine.stop()
         dash.close()

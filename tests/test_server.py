@@ -10,6 +10,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from smaweb.panels import charts, controller
 
@@ -78,12 +79,13 @@ def test_poles_of_the_paper_gains_and_a_refused_set():
     assert "UNSTABLE" in controller.poles_markdown(8000.0, 500.0, 10.0)
 
 
-def test_sigterm_stops_the_server_cleanly():
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_the_server_cleanly(sig):
     proc = serve("--port", "0")
     t_end = time.monotonic() + 60
     while time.monotonic() < t_end and "dashboard at" not in proc.stdout.readline():
         pass
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)  # at once: the handler must not land inside a print or a cleanup call
     out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out  # the Ctrl-C path: engine stopped (u = 0), server closed
+    assert proc.returncode == 0, out  # the shutdown path: engine stopped (u = 0), server closed
     assert "Traceback" not in out
