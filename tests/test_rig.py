@@ -98,22 +98,24 @@ def wait_for_commands(log_path, n: int, timeout: float = 20.0) -> None:
 def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path):
     sets = ("reference.frequency_hz=0.1",)
     em, url = procs.emulator(tmp_path / "rig")
-    # three reference periods at 0.1 Hz: one warm-up, two measured (21). With one measured
-    # period, a few per cent of late periods (a loaded machine) already move Err_track by up
-    # to 15 %: where a lost period falls, on the edge of saturation or not, matters; two
-    # periods halve that spread.
-    duration = 30.0
+    # four reference periods at 0.1 Hz: one warm-up, three measured (21). Each period lost to
+    # the machine (u = 0 for it, issue 4's rule for late telemetry) moves Err_track by an amount
+    # that depends on where it falls, on the edge of saturation or not; more measured periods
+    # average that out (with one, a few per cent of lost periods moved it by up to 15 %).
+    duration = 40.0
     out, _, _ = finish(procs.run(url, duration, tmp_path, *sets), tmp_path, 90)
     em.terminate()
     em.wait(timeout=10)
     with open(em.err_path) as f:
         pauses = int(re.search(r"(\d+) pauses", f.read()).group(1))
-    if pauses > 0.03 * duration / TS:
-        # The emulator, a process idle but for 5 ms ticks, was kept from running for more than
-        # a period in over 3 % of its periods (its world paused each time): the machine could
-        # not run a 5 ms real-time loop, so this was not the condition simulated. Seen at a
-        # load average of 10 on 2 cores; at 3-5 it pauses in 1 % or less and passes.
-        pytest.skip(f"machine overloaded: the emulator paused {pauses} times in {duration} s")
+    # Periods the machine did not run in real time, on either side: the emulator was kept from
+    # running for more than a period (its world paused), or the host's sample came late (it
+    # sent u = 0 for that period). Unloaded this machine loses about 2 % of periods; beyond 3 %
+    # the condition is no longer the one simulated (seen: 3.9 % lost gave Err_track +30 %).
+    lost = pauses + out["link"]["not_ok_samples"]
+    if lost > 0.03 * duration / TS:
+        pytest.skip(f"machine overloaded: {lost} of {duration / TS:.0f} periods lost "
+                    f"({pauses} emulator pauses)")  # fmt: skip
     p = params.load(None, list(sets))
     cl = ClosedLoop(p, SimulatedPlant(p))
     direct = runner.summarise([cl.step()[0] for _ in range(round(duration / TS))], p)

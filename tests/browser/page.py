@@ -10,6 +10,8 @@ import re
 import time
 from dataclasses import dataclass
 
+from playwright.sync_api import Error as PlaywrightError
+
 from .conftest import WAIT_S
 
 CHART_JS = """(title) => {
@@ -117,7 +119,15 @@ class Dash:
         self.page.get_by_role("button", name=button, exact=True).click()
 
     def close_notifications(self) -> None:
-        """Close every notification (the software-WebGL notice among them)."""
+        """Close every notification (the software-WebGL notice among them).
+
+        A notification may close itself (auto-close, 8 s) between finding it and clicking it:
+        a click that fails is an error only if the notification is still there.
+        """
         for btn in self.page.locator(".mantine-Notification-root button").all():
-            if btn.is_visible():
-                btn.click()
+            try:
+                if btn.is_visible():
+                    btn.click(timeout=5000)
+            except PlaywrightError:
+                if btn.is_visible():
+                    raise
