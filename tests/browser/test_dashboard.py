@@ -7,13 +7,16 @@ The test order matters only for speed: the first ones let the start-up transient
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 pytestmark = pytest.mark.browser
 
-SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "dashboard.png"
+# The README's picture. A test run writes its screenshot to the test's temporary folder, so
+# `make test` leaves the working tree clean; SMAWEB_UPDATE_DOCS=1 writes the README's copy.
+DOCS_SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "dashboard.png"
 TRACKING_TITLES = ("Position (mm)", "Tracking error y - r (mm)",
                    "Current i (A), saturated shaded", "Temperature (°C)")  # fmt: skip
 
@@ -170,7 +173,8 @@ def test_two_pages_see_each_others_changes(dash, second_page):
     b.wait_until(lambda: b.slider_value("Offset (mm)") == 6.0, "page B back at 6 mm")
 
 
-def test_screenshot_tracking_under_am_sfc(dash):
+def test_screenshot_tracking_under_am_sfc(dash, tmp_path):
+    shot = DOCS_SCREENSHOT if os.environ.get("SMAWEB_UPDATE_DOCS") == "1" else tmp_path / "d.png"
     dash.select("Plot window", "30 s")
     dash.select("Speed", "x5")
     try:
@@ -188,7 +192,7 @@ def test_screenshot_tracking_under_am_sfc(dash):
         dash.close_notifications()  # the "Software WebGL rendering detected" notice first
         dash.page.get_by_role("button", name="STOP", exact=True).scroll_into_view_if_needed()
         dash.page.wait_for_timeout(300)
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        dash.page.screenshot(path=str(SCREENSHOT))
+        dash.page.screenshot(path=str(shot))
+        assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the PNG signature (RFC 2083)
     finally:
         dash.select("Speed", "x1")
