@@ -11,6 +11,7 @@ paced by the device clock. Any fault sends u = 0 at once; ``close`` sends u = 0 
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import random
 import threading
@@ -18,6 +19,7 @@ import time
 from dataclasses import dataclass
 
 import serial
+import serial.rfc2217
 
 from . import protocol as pr
 from .params import Params
@@ -26,8 +28,22 @@ from .plant import Sample
 BACKOFF_S = (0.05, 1.0)  # first and longest wait between reconnection attempts
 SILENCE_S = 0.5  # no telemetry for this long on an open port: reconnect (and re-handshake)
 WRITE_TIMEOUT_S = 0.1  # a device that takes no bytes for this long is a fault
+
 HANDSHAKE_S = 0.3  # wait for HELLO_ACK per attempt; three attempts
 STATES = ("handshake", "connected", "fault", "reconnecting", "closed")
+
+log = logging.getLogger(__name__)
+
+
+def open_port(url: str, baudrate: int):
+    """``serial_for_url`` with a write timeout where the port has one. pyserial's ``rfc2217://``
+    client refuses any (NotImplementedError at open): there a stalled peer is caught by the
+    telemetry deadline instead, and the socket's buffer holds seconds of 5 ms commands."""
+    ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0.02, do_not_open=True)
+    if not isinstance(ser, serial.rfc2217.Serial):
+        ser.write_timeout = WRITE_TIMEOUT_S
+    ser.open()
+    return ser
 
 
 class _Lost(Exception):
@@ -252,9 +268,8 @@ class SerialRig:
         backoff = BACKOFF_S[0]
         while not self._closing:
             try:
-                ser = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.02,
-                                            write_timeout=WRITE_TIMEOUT_S)  # fmt: skip
-            except (serial.SerialException, OSError, ValueError) as e:
+                ser = open_port(self.url, self.baudrate)
+            except Exception as e:  # noqa: BLE001 - any driver's refusal is shown, then retried
                 self._set_state("reconnecting", f"cannot open: {e}")
                 self._halt.wait(backoff)
                 backoff = min(2 * backoff, BACKOFF_S[1])
@@ -269,6 +284,9 @@ class SerialRig:
             except (serial.SerialException, OSError, _Lost) as e:
                 if not self._closing:
                     self._set_state("reconnecting", f"link lost: {e}")
+            except Exception as e:  # noqa: BLE001 - the reader must not die silently
+                log.exception("rig reader failed")
+                self._set_state("reconnecting", f"reader failed: {type(e).__name__}: {e}")
             finally:
                 with self._wlock:
                     self._ser = None
