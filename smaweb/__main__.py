@@ -7,6 +7,7 @@ a refused value prints one line naming the key, the value and the allowed range,
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 from .engine import params as params_mod
@@ -36,40 +37,15 @@ def cmd_params(args) -> int:
     return 0
 
 
-def cmd_experiment(args) -> int:
-    from .engine import experiments
+def lazy(module: str, func: str = "main"):
+    """A subcommand ``func(args, params)`` of ``module``, imported only when it runs (so
+    ``smaweb params`` does not load viser, scipy or pyserial)."""
 
-    return experiments.main(args, build_params(args))
+    def run(args) -> int:
+        mod = importlib.import_module(module, __package__)
+        return getattr(mod, func)(args, build_params(args))
 
-
-def cmd_serve(args) -> int:
-    from . import server
-
-    return server.main(args, build_params(args))
-
-
-def cmd_run(args) -> int:
-    from .engine import runner
-
-    return runner.main(args, build_params(args))
-
-
-def cmd_rig_emulator(args) -> int:
-    from .engine import emulator
-
-    return emulator.main(args, build_params(args))
-
-
-def cmd_excite(args) -> int:
-    from .engine import identify
-
-    return identify.excite_main(args, build_params(args))
-
-
-def cmd_identify(args) -> int:
-    from .engine import identify
-
-    return identify.identify_main(args, build_params(args))
+    return run
 
 
 def parser() -> argparse.ArgumentParser:
@@ -86,7 +62,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     add_param_options(p)
-    p.set_defaults(func=cmd_experiment)
+    p.set_defaults(func=lazy(".engine.experiments"))
 
     p = sub.add_parser("serve", help="the live dashboard in the browser")
     p.add_argument("--host", default="127.0.0.1")
@@ -96,7 +72,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--replay", action="append", default=[], metavar="PATH",
                    help="show a recording in the Replay tab (up to two)")  # fmt: skip
     add_param_options(p)
-    p.set_defaults(func=cmd_serve)
+    p.set_defaults(func=lazy(".server"))
 
     p = sub.add_parser("run", help="headless closed loop through the real-time engine")
     p.add_argument("--rig", default="sim", metavar="URL")
@@ -104,7 +80,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--record", metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=cmd_run)
+    p.set_defaults(func=lazy(".engine.runner"))
 
     p = sub.add_parser("rig-emulator", help="the simulated plant behind the rig protocol")
     g = p.add_mutually_exclusive_group()
@@ -118,21 +94,21 @@ def parser() -> argparse.ArgumentParser:
                    help="fault switch, s from the first HELLO: drop, stall, garbage, truncate, "
                    "crc, delay, range (docs/rig-protocol.md)")  # fmt: skip
     add_param_options(p)
-    p.set_defaults(func=cmd_rig_emulator)
+    p.set_defaults(func=lazy(".engine.emulator"))
 
     p = sub.add_parser("excite", help="play the identification input (Fig. 4) and record it")
     p.add_argument("--rig", default="sim", metavar="URL")
     p.add_argument("--plant", choices=("default", "nominal"), default="default")
     p.add_argument("--out", required=True, metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=cmd_excite)
+    p.set_defaults(func=lazy(".engine.identify", "excite_main"))
 
     p = sub.add_parser("identify", help="fit the nominal model to a recording, as the paper does")
     p.add_argument("recording", metavar="RECORDING.csv")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--toml", metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=cmd_identify)
+    p.set_defaults(func=lazy(".engine.identify", "identify_main"))
     return ap
 
 

@@ -23,10 +23,9 @@ from typing import Any
 import numpy as np
 import viser
 
-from .engine import background, metrics, recorder
+from .engine import background, metrics, recorder, runner
 from .engine import params as params_mod
 from .engine.loop import Command, Engine
-from .engine.plant import SimulatedPlant
 from .panels import (
     charts,
     controller,
@@ -241,12 +240,7 @@ def port_in_use(host: str, port: int) -> bool:
 
 def open_plant(args, p: params_mod.Params):
     """The simulated plant, or the serial rig at ``--rig URL``."""
-    url = getattr(args, "rig", "sim") or "sim"
-    if url == "sim":
-        return SimulatedPlant(p)
-    from .engine.rig import SerialRig  # pyserial, imported only when a rig is asked for
-
-    return SerialRig(url, p)
+    return runner.make_plant(getattr(args, "rig", "sim") or "sim", p)
 
 
 def read_replays(paths) -> list:

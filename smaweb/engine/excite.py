@@ -93,14 +93,10 @@ def peak_model_temperature(p: Params) -> float:
 
 def open_plant(rig: str, which: str, p: Params):
     """The simulation (default plant or the nominal model itself) or a serial rig."""
-    if rig == "sim":
-        wire = sma.nominal_wire(p.nominal) if which == "nominal" else None
-        return SimulatedPlant(p, wire=wire)
-    try:
-        from .rig import SerialRig  # the serial rig, written separately; imported only here
-    except ImportError as e:
-        raise RuntimeError(f"rig not available (smaweb.engine.rig: {e})") from None
-    return SerialRig(rig, p)
+    from .runner import make_plant  # here: runner -> recorder imports this module
+
+    wire = sma.nominal_wire(p.nominal) if rig == "sim" and which == "nominal" else None
+    return make_plant(rig, p, wire)
 
 
 def play(plant, p: Params, out, *, paced: bool) -> int:

@@ -394,14 +394,3 @@ class SerialRig:
             self._cv.notify_all()
         if not ok:
             self._send(0.0)
-
-
-def open_rig(url: str, params: Params, *, connect_s: float = 5.0) -> SerialRig:
-    """A SerialRig, after waiting up to ``connect_s`` for its first handshake.
-
-    It is returned either way: until the device answers, every sample is not ok and every
-    command is u = 0, and the reader thread keeps trying with back-off.
-    """
-    rig = SerialRig(url, params)
-    rig.wait_state("connected", connect_s)
-    return rig

@@ -33,9 +33,11 @@ CONNECT_S = 5.0  # how long to wait for the rig's first handshake before running
 RECORD_EXTRA = ("wall_s", "tel_seq", "cmd_seq", "state")  # rig-link columns of --record
 
 
-def make_plant(url: str, p: Params):
+def make_plant(url: str, p: Params, wire=None):
+    """The simulated plant (``wire``: its Wire, by default the mismatched plant's) for "sim",
+    else the serial rig at ``url``; pyserial is imported only when a rig is asked for."""
     if url == "sim":
-        return SimulatedPlant(p)
+        return SimulatedPlant(p, wire=wire)
     from .rig import SerialRig
 
     return SerialRig(url, p)
