@@ -1,7 +1,8 @@
 """Engine benchmark (issue 2): run `python bench/engine.py`.
 
 Prints, measured side by side in one run (medians, the machine is shared and noisy):
-1. the median cost of one engine step (plant, estimator, controller), filterpy and steady gain;
+1. the median cost of one control step (plant, estimator, controller), filterpy and steady gain,
+   and of one tick of the Engine (the step plus its telemetry row), on a fake clock;
 2. `smaweb experiment all` as a multiple of real time on two worker processes;
 3. the same closed loop written the straightforward way (scipy's solve_ivp for the plant and the
    reference model each step, filterpy for the filter), as a ratio to ours.
@@ -14,8 +15,10 @@ import time
 
 from scipy.integrate import solve_ivp
 
-from smaweb.engine import experiments, params, plant, sma
+from smaweb import jobs
+from smaweb.engine import params, plant, sma
 from smaweb.engine.closedloop import ClosedLoop
+from smaweb.engine.loop import Engine
 from smaweb.engine.plant import SimulatedPlant
 
 
@@ -28,6 +31,21 @@ def step_cost_us(p, steady: bool, batches: int = 15, per: int = 400) -> float:
         t0 = time.perf_counter()
         for _ in range(per):
             loop.step()
+        costs.append((time.perf_counter() - t0) / per * 1e6)
+    return statistics.median(costs)
+
+
+def engine_tick_us(p, batches: int = 15, per: int = 400) -> float:
+    """One Engine tick (step, telemetry row, deadline bookkeeping) on a clock that only the
+    engine's sleeps move, so no real sleeping is timed."""
+    clock = [0.0]
+    eng = Engine(p, time_fn=lambda: clock[0],
+                 sleep_fn=lambda s: clock.__setitem__(0, clock[0] + s))  # fmt: skip
+    eng.run_for(10.0)  # past the start-up transient
+    costs = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        eng.run_for(per * p.loop.ts_s)
         costs.append((time.perf_counter() - t0) / per * 1e6)
     return statistics.median(costs)
 
@@ -77,14 +95,16 @@ def main() -> None:
     p = params.load()
     ours_kf = step_cost_us(p, steady=False)
     ours_ss = step_cost_us(p, steady=True)
+    tick = engine_tick_us(p)
     naive = straightforward_cost_us(p)
     print(f"engine step (plant + filterpy KalmanFilter + AM-SFC), median: {ours_kf:8.1f} us")
     print(f"engine step (plant + steady-state gain + AM-SFC), median:    {ours_ss:8.1f} us")
+    print(f"Engine tick (filterpy step + telemetry row), median:         {tick:8.1f} us")
     print(f"straightforward step (solve_ivp x2 + filterpy), median:      {naive:8.1f} us")
     print(f"  ratio straightforward / ours (filterpy):     {naive / ours_kf:8.1f}x")
     print(f"  ratio straightforward / ours (steady gain):  {naive / ours_ss:8.1f}x")
     t0 = time.perf_counter()
-    result, _ = experiments.run(["table1", "table2", "table3"], p, workers=2)
+    result, _ = jobs.run_experiments(["table1", "table2", "table3"], p, workers=2)
     wall = time.perf_counter() - t0
     sim = sum(r["simulated_s"] for r in result.values())
     print(

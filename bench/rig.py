@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from smaweb.engine import params
-from smaweb.engine.rig import SerialRig
+from smaweb.rig.serial_rig import SerialRig
 
 PY = [sys.executable, "-m", "smaweb"]
 
@@ -43,7 +43,7 @@ def round_trip(tmp: Path, n: int) -> None:
     em, url = emulator(tmp)
     rig = SerialRig(url, params.Params())
     try:
-        rig.wait_state("connected", 10.0)
+        rig.open(10.0)
         rtt = []
         for _ in range(n):
             r = rig.ping(0.1)

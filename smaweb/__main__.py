@@ -1,7 +1,8 @@
 """Command line: ``smaweb params | experiment | serve | run | rig-emulator | excite | identify``.
 
-Every command that builds parameters takes ``--config FILE`` and ``--set section.key=value``;
-a refused value prints one line naming the key, the value and the allowed range, exit status 2.
+Argument parsing only: each subcommand lives in ``smaweb/cli/`` and is imported when it runs.
+Every command takes ``--config FILE`` and ``--set section.key=value``; a refused value prints
+one line naming the key, the value and the allowed range, exit status 2.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from .cli import config
 from .engine import params as params_mod
 
 
@@ -24,26 +26,15 @@ def build_params(args) -> params_mod.Params:
     sets = list(args.sets)
     if getattr(args, "seed", None) is not None:
         sets.append(f"loop.seed={args.seed}")
-    return params_mod.load(args.config, sets)
+    return config.load(args.config, sets)
 
 
-def cmd_params(args) -> int:
-    p = build_params(args)
-    rows = params_mod.table(p)
-    w = max(len(r[0]) for r in rows)
-    for name, value, unit, allowed, doc in rows:
-        shown = f"{value!r}" if isinstance(value, str) else f"{value}"
-        print(f"{name:<{w}}  {shown:<12} {unit:<14} {allowed:<22} {doc}")
-    return 0
-
-
-def lazy(module: str, func: str = "main"):
-    """A subcommand ``func(args, params)`` of ``module``, imported only when it runs (so
+def lazy(module: str):
+    """The subcommand ``main(args, params)`` of ``module``, imported only when it runs (so
     ``smaweb params`` does not load viser, scipy or pyserial)."""
 
     def run(args) -> int:
-        mod = importlib.import_module(module, __package__)
-        return getattr(mod, func)(args, build_params(args))
+        return importlib.import_module(module, __package__).main(args, build_params(args))
 
     return run
 
@@ -54,7 +45,7 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("params", help="print every parameter with its default, unit and range")
     add_param_options(p)
-    p.set_defaults(func=cmd_params)
+    p.set_defaults(func=lazy(".cli.params"))
 
     p = sub.add_parser("experiment", help="the paper's experiments, faster than real time")
     p.add_argument("name", choices=("table1", "table2", "table3", "track", "all"))
@@ -62,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     add_param_options(p)
-    p.set_defaults(func=lazy(".engine.experiments"))
+    p.set_defaults(func=lazy(".cli.experiment"))
 
     p = sub.add_parser("serve", help="the live dashboard in the browser")
     p.add_argument("--host", default="127.0.0.1")
@@ -72,7 +63,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--replay", action="append", default=[], metavar="PATH",
                    help="show a recording in the Replay tab (up to two)")  # fmt: skip
     add_param_options(p)
-    p.set_defaults(func=lazy(".server"))
+    p.set_defaults(func=lazy(".cli.serve"))
 
     p = sub.add_parser("run", help="headless closed loop through the real-time engine")
     p.add_argument("--rig", default="sim", metavar="URL")
@@ -80,7 +71,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--record", metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=lazy(".engine.runner"))
+    p.set_defaults(func=lazy(".cli.run"))
 
     p = sub.add_parser("rig-emulator", help="the simulated plant behind the rig protocol")
     g = p.add_mutually_exclusive_group()
@@ -94,21 +85,21 @@ def parser() -> argparse.ArgumentParser:
                    help="fault switch, s from the first HELLO: drop, stall, garbage, truncate, "
                    "crc, delay, range (docs/rig-protocol.md)")  # fmt: skip
     add_param_options(p)
-    p.set_defaults(func=lazy(".engine.emulator"))
+    p.set_defaults(func=lazy(".cli.emulator"))
 
     p = sub.add_parser("excite", help="play the identification input (Fig. 4) and record it")
     p.add_argument("--rig", default="sim", metavar="URL")
     p.add_argument("--plant", choices=("default", "nominal"), default="default")
     p.add_argument("--out", required=True, metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=lazy(".engine.identify", "excite_main"))
+    p.set_defaults(func=lazy(".cli.excite"))
 
     p = sub.add_parser("identify", help="fit the nominal model to a recording, as the paper does")
     p.add_argument("recording", metavar="RECORDING.csv")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--toml", metavar="PATH")
     add_param_options(p)
-    p.set_defaults(func=lazy(".engine.identify", "identify_main"))
+    p.set_defaults(func=lazy(".cli.identify"))
     return ap
 
 

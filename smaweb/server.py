@@ -1,29 +1,27 @@
-"""``smaweb serve``: the viser dashboard around the real-time engine.
+"""The viser dashboard around the real-time engine (``smaweb serve``: ``cli/serve.py``).
 
-The only module that imports both viser and the engine. Data goes one way (ARCHITECTURE.md):
-a panel callback validates and queues a command (:class:`Control`); the engine thread applies it
-between two steps; one publisher thread (:class:`Dashboard`) reads telemetry snapshots at about
-30 Hz and assigns decimated chart data, readouts and the 3D view inside ``server.atomic()``.
-``server.gui`` is shared, so every browser sees and operates the same state.
+The only module that imports both viser and the engine. Data goes one way (docs/design.md): a
+panel callback validates and queues a command (:class:`Control`); the engine thread applies it
+between two steps; one publisher thread (:class:`Dashboard`) reads telemetry snapshots and the
+engine's published status at about 30 Hz and assigns decimated chart data, readouts and the 3D
+view inside ``server.atomic()``. ``server.gui`` is shared, so every browser sees the same state.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
-import signal
-import socket
-import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
-from .engine import background, metrics, recorder, runner
+from . import jobs
+from .engine import metrics
 from .engine import params as params_mod
 from .engine.loop import Command, Engine
 from .panels import (
@@ -34,53 +32,62 @@ from .panels import (
     plant,
     recording,
     reference,
-    replay,
     run,
     safety,
     testbed,
 )
 from .panels import experiments as experiments_panel
+from .panels import replay as replay_panel
 from .panels.common import Context
 from .panels.worker import Worker
+from .recording import recorder, replay
 
 log = logging.getLogger("smaweb.server")
 PUBLISH_HZ = 30.0
 SLOW_EVERY = 6  # readouts, panel states and control mirroring every 6th frame (5 Hz)
 TESTBED_EVERY = 3  # the 3D view at 10 Hz: each change makes every browser re-render the scene
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 class Control:
-    """Validates changes against the latest accepted parameters and queues them in order."""
+    """Validates changes against the parameters in force and queues them for the engine.
+
+    The engine holds the one copy of the parameters: a change is checked here against
+    ``engine.params`` (so a browser hears at once why a value is refused) and again by the
+    engine thread when it applies it (two changes checked against the same parameters may still
+    clash). Nothing here takes a lock the engine thread could wait on: refusals found by the
+    engine come back through the futures, which the publisher reads.
+    """
 
     def __init__(self, engine: Engine):
         self.engine = engine
-        self.lock = threading.Lock()
-        self.shadow = engine.params  # engine.params plus the changes still in the queue
-        self.errors: list[str] = []  # refusals found by the engine thread, shown by the publisher
+        self._pending: collections.deque = collections.deque()  # futures not yet looked at
 
     def get(self, key: str) -> Any:
         section, _, name = key.partition(".")
-        return getattr(getattr(self.shadow, section), name)
+        return getattr(getattr(self.engine.params, section), name)
 
     def set(self, values: dict[str, Any]) -> str | None:
-        with self.lock:
-            try:
-                self.shadow = params_mod.with_values(self.shadow, values)
-            except params_mod.ParamError as e:
-                return str(e)
-            fut = self.engine.submit(Command("set", values))
-        fut.add_done_callback(self._done)
+        try:
+            params_mod.with_values(self.engine.params, values)
+        except params_mod.ParamError as e:
+            return str(e)
+        self._pending.append(self.engine.submit(Command("set", values)))
         return None
 
     def command(self, kind: str, value: Any = None) -> None:
-        self.engine.submit(Command(kind, value)).add_done_callback(self._done)
+        self._pending.append(self.engine.submit(Command(kind, value)))
 
-    def _done(self, fut) -> None:  # runs in the engine thread: keep it short
-        if fut.exception() is not None:
-            with self.lock:
-                self.shadow = self.engine.params
-            self.errors.append(str(fut.exception()))
+    def refusals(self) -> list[str]:
+        """The messages of the commands the engine refused since the last call (publisher)."""
+        out, keep = [], collections.deque()
+        while self._pending:
+            fut = self._pending.popleft()
+            if not fut.done():
+                keep.append(fut)
+            elif fut.exception() is not None:
+                out.append(str(fut.exception()))
+        self._pending.extend(keep)
+        return out
 
 
 def readouts(snap: dict[str, np.ndarray], status: dict[str, Any], window_s: float,
@@ -88,11 +95,11 @@ def readouts(snap: dict[str, np.ndarray], status: dict[str, Any], window_s: floa
     """The markdown beside the charts: Err_track (21) for the active controller and the loop."""
     lines = []
     if snap["t"].size:
-        active = snap["compensated"][-1] > 0.5
-        mask = (snap["compensated"] > 0.5) == active
-        name = "AM-SFC" if active else "SFC"
-        span = float(snap["t"][mask][-1] - snap["t"][mask][0]) if mask.sum() > 1 else 0.0
-        err = metrics.mean_abs_error(snap["y"][mask], snap["r"][mask]) * 1e3
+        name = "AM-SFC" if snap["compensated"][-1] > 0.5 else "SFC"
+        t, ok, ctl = snap["t"], snap["ok"], snap["compensated"]
+        mask = metrics.track_mask(t, ok, ctl, t_from=-math.inf)
+        span = float(t[mask][-1] - t[mask][0]) if mask.sum() > 1 else 0.0
+        err = metrics.err_track_mm(t, snap["y"], snap["r"], ok, ctl, t_from=-math.inf)
         sat = metrics.saturation_pct(snap["saturated"] > 0.5)
         lines += [
             f"**Err_track** ({name}, last {span:.1f} s): **{err:.3f} mm**",
@@ -120,7 +127,7 @@ class Dashboard:
         self.engine = engine
         self.session = session or recorder.Session(engine, "sim", work_dir)
         scratch = tempfile.mkdtemp(prefix="smaweb-experiments-")  # figures, until downloaded
-        self.lab = background.Experiments(lambda: engine.params, scratch)
+        self.lab = jobs.Experiments(lambda: engine.params, scratch)
         self.server = viser.ViserServer(host=host, port=port, label="smaweb", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.control = Control(engine)
@@ -152,11 +159,11 @@ class Dashboard:
         self.testbed = testbed.build(ctx)
         self.worker = Worker(ctx.notify)
         self.recording = recording.build(ctx, self.worker, self.session)
-        self.replay = replay.build(ctx, self.charts.panel, self.worker, recorder.read,
-                                   metrics.reduction_pct)  # fmt: skip
+        self.replay = replay_panel.build(ctx, self.charts.panel, self.worker, replay.read,
+                                         metrics.reduction_pct)  # fmt: skip
         self.experiments = experiments_panel.build(ctx, self.charts.panel, self.worker,
                                                    self.lab.start, self.lab.cancel,
-                                                   background.parse_list)  # fmt: skip
+                                                   jobs.parse_list)  # fmt: skip
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._publish, name="smaweb-publisher", daemon=True)
@@ -217,96 +224,8 @@ class Dashboard:
         if err is not None and err != self._error_shown:
             self.ctx.notify(None, "Engine error: u = 0", err + " — press Reset in Run.")
         self._error_shown = err
-        while self.control.errors:
-            self.ctx.notify(None, "Refused", self.control.errors.pop(0))
+        for message in self.control.refusals():
+            self.ctx.notify(None, "Refused", message)
         self.ctx.refresh()
         self.controller.refresh_poles(self.ctx)
         self.plant.refresh_warning(self.ctx)
-
-
-def port_in_use(host: str, port: int) -> bool:
-    """True if ``host:port`` cannot be bound (viser itself would silently try the next port)."""
-    if port == 0:
-        return False
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
-        try:
-            s.bind((host, port))
-        except OSError:
-            return True
-    return False
-
-
-def open_plant(args, p: params_mod.Params):
-    """The simulated plant, or the serial rig at ``--rig URL``."""
-    return runner.make_plant(getattr(args, "rig", "sim") or "sim", p)
-
-
-def read_replays(paths) -> list:
-    """The ``--replay`` recordings (at most two); RecordingError names the file and the line."""
-    if len(paths) > 2:
-        raise recorder.RecordingError(f"--replay: at most two recordings, got {len(paths)}")
-    return [recorder.read(path) for path in paths]
-
-
-def stop_on_signals() -> threading.Event:
-    """Ctrl-C and SIGTERM (kill, systemd, docker stop) set the returned event.
-
-    The handler raises nothing: an exception delivered at an arbitrary bytecode (inside a print,
-    between two cleanup calls) could skip the shutdown that puts u = 0. The main loop polls it.
-    """
-    requested = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: requested.set())
-    return requested
-
-
-def main(args, p: params_mod.Params) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    logging.getLogger("websockets").setLevel(logging.WARNING)
-    host, port = args.host, args.port
-    if host not in LOCAL_HOSTS:
-        print(f"smaweb: WARNING: serving on {host}: anyone who can reach this address can "
-              "drive the actuator.", file=sys.stderr)  # fmt: skip
-    if port_in_use(host, port):
-        print(f"smaweb: port {port} on {host} is in use; choose another with --port",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    try:
-        replays = read_replays(getattr(args, "replay", None) or [])
-    except recorder.RecordingError as e:
-        print(f"smaweb: --replay: {e}", file=sys.stderr)
-        return 2
-    sys.setswitchinterval(5e-4)  # the engine thread waits at most 0.5 ms for the GIL
-    plant_ = open_plant(args, p)
-    paced = getattr(plant_, "paced", False)  # the rig's command() waits for the device clock
-    engine = Engine(p, plant_, sleep_fn=(lambda s: None) if paced else time.sleep)
-    record = getattr(args, "record", None)
-    folder = Path(record).parent if record else Path("recordings")
-    session = recorder.Session(engine, getattr(args, "rig", "sim") or "sim", folder)
-    if record:
-        session.start(record)  # before the engine starts: every sample is in the file
-    dash = Dashboard(engine, host, port, session=session, work_dir=str(folder))
-    for r in replays:
-        dash.replay.add(r)
-    if port != 0 and dash.port != port:
-        dash.close()
-        print(f"smaweb: port {port} on {host} is in use; choose another with --port",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    stop_requested = stop_on_signals()
-    try:
-        engine.start()
-        dash.start()
-        shown = f"[{host}]" if ":" in host else host
-        print(f"smaweb: dashboard at http://{shown}:{dash.port}/  (Ctrl-C to stop)", flush=True)
-        while engine.running and not stop_requested.wait(0.2):
-            pass
-        return 0 if stop_requested.is_set() else 1
-    finally:
-        engine.stop()
-        dash.close()
-        if hasattr(plant_, "close"):
-            plant_.close()
-        session.stop()

@@ -82,7 +82,7 @@ def heat_offset_run(f3_gain, du=0.004):
 
 def test_compensation_reduces_the_error_on_the_sma_plant_and_a_wrong_sign_makes_it_worse():
     on, off, wrong = heat_offset_run(1.0), heat_offset_run(0.0), heat_offset_run(-1.0)
-    assert on < off < wrong  # the sign of (17) matters: PAPER-NOTES slip 4
+    assert on < off < wrong  # the sign of (17) matters: docs/paper.md, slip 4
     assert wrong > 1.5 * off  # measured 0.80 vs 0.32 mm; a factor 1.5 leaves room for noise
 
 
@@ -129,7 +129,7 @@ def test_u_stays_within_the_current_cap_for_any_input(k1, r_mm, comp):
     p = params.with_values(P, {"controller.k1": k1, "controller.k2": 1e4, "controller.k3": 1e3,
                                "controller.compensation": comp})  # fmt: skip
     law = control.ControlLaw(p.controller, TS)
-    model = control.ReferenceModel(sma.nominal_wire(p.nominal), 2)
+    model = control.NominalModel(sma.nominal_wire(p.nominal), 2)
     dec = law.decide((r_mm * 1e-3, 0.0, 0.0, 0.0), model, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert 0.0 <= dec.u <= p.controller.u_max
 

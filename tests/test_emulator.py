@@ -5,9 +5,9 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smaweb.engine import protocol as pr
-from smaweb.engine.emulator import WATCHDOG_S, Device
 from smaweb.engine.params import Params
+from smaweb.rig import protocol as pr
+from smaweb.rig.emulator import WATCHDOG_S, Device
 
 TS = 0.005  # loop.ts_s
 LIMIT_A = 0.45  # the emulator's default --limit-a

@@ -14,8 +14,11 @@ import numpy as np
 import pytest
 
 from smaweb.__main__ import main
-from smaweb.engine import excite, identify, modelsim, params, plant, sma
-from smaweb.engine.excite import RecordingError, read_recording
+from smaweb.cli import config
+from smaweb.engine import excitation as excite
+from smaweb.engine import identify, modelsim, params, plant, sma
+from smaweb.recording.format import RecordingError
+from smaweb.recording.format import read_excitation as read_recording
 
 # The known parameters of the simulated wire: each fitted one 2-10 % away from the start values
 # (params.Nominal's defaults, the paper's identified values of Sec. IV-A), both signs.
@@ -49,7 +52,7 @@ def recordings(tmp_path_factory):
 def run_identify(d, fit, name: str, start: list[str]):
     j, t = d / f"{name}.json", d / f"{name}.toml"
     assert main(["identify", str(fit), "--json", str(j), "--toml", str(t)] + start) == 0
-    return json.loads(j.read_text()), params.load(t)
+    return json.loads(j.read_text()), config.load(t)
 
 
 @pytest.fixture(scope="module")
@@ -169,7 +172,7 @@ def test_malformed_recording_names_the_line(recordings, tmp_path, capsys):
     with pytest.raises(RecordingError, match="line 41"):
         read_recording(bad)
     fields = lines[20].split(",")
-    fields[3] = "1.2.3"  # position_m
+    fields[lines[0].split(",").index("position_m")] = "1.2.3"
     bad.write_text("\n".join(lines[:20] + [",".join(fields)]) + "\n")
     with pytest.raises(RecordingError, match="line 21.*not a number"):
         read_recording(bad)

@@ -12,7 +12,7 @@ import pytest
 from smaweb.engine import params
 from smaweb.engine.loop import Command, Engine, EngineError
 from smaweb.engine.plant import SimulatedPlant
-from smaweb.engine.telemetry import FIELDS, Telemetry, capacity_for
+from smaweb.engine.telemetry import NAMES, RingBuffer, capacity_for
 
 
 class FakeClock:
@@ -34,8 +34,11 @@ def fake_engine(p=None, plant=None, clock=None):
     return Engine(p, plant, time_fn=clock.time, sleep_fn=clock.sleep), clock
 
 
+TIMES = ("wall",)  # the wall clock differs between runs; everything else must not
+
+
 def same(a: dict, b: dict) -> bool:
-    return all(np.array_equal(a[k], b[k], equal_nan=True) for k in FIELDS)
+    return all(np.array_equal(a[k], b[k], equal_nan=True) for k in NAMES if k not in TIMES)
 
 
 def test_same_seed_same_telemetry_different_seed_differs():
@@ -100,9 +103,9 @@ class SubmittingPlant(SimulatedPlant):
 
     def command(self, u: float) -> None:
         if round(self.t_s / self.ts_s) == self.at:
-            before = self.engine.loop.params
+            before = self.engine.closed_loop.params
             fut = self.engine.submit(Command("set", {"controller.compensation": False}))
-            self.seen = (before, self.engine.loop.params, fut.done())
+            self.seen = (before, self.engine.closed_loop.params, fut.done())
         super().command(u)
 
 
@@ -131,11 +134,11 @@ class RecordingPlant(SimulatedPlant):
         self._at_sample = None
 
     def sample(self):
-        self._at_sample = self.engine.loop.params
+        self._at_sample = self.engine.closed_loop.params
         return super().sample()
 
     def command(self, u: float) -> None:
-        self.mismatch += self.engine.loop.params is not self._at_sample
+        self.mismatch += self.engine.closed_loop.params is not self._at_sample
         self.steps += 1
         super().command(u)
 
@@ -272,7 +275,7 @@ def test_telemetry_ring_buffer_wraps_and_copies():
     # 10 min at 5 ms = 120000 rows (issue 3: "at least 10 minutes at 5 ms")
     assert capacity_for(0.005) >= 120_000
     assert capacity_for(0.001) >= 600_000
-    tel = Telemetry(5, ("a", "b"))
+    tel = RingBuffer(5, ("a", "b"))
     for i in range(7):
         tel.append((i, -i))
     s = tel.snapshot()

@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from smaweb.cli import config
 from smaweb.engine import params
 
 
@@ -40,7 +41,7 @@ def test_set_and_config_apply_in_order(tmp_path):
     cfg.write_text(
         "[plant]\nload_kg = 0.8\nambient_c = 21.5\n[estimator]\nmeasurement = 'position'\n"
     )
-    p = params.load(cfg, ["plant.load_kg=0.65", "reference.frequency_hz=0.04"])
+    p = config.load(cfg, ["plant.load_kg=0.65", "reference.frequency_hz=0.04"])
     assert p.plant.load_kg == 0.65  # --set wins over the file
     assert p.plant.ambient_c == 21.5
     assert p.estimator.measurement == "position"

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smaweb.engine import protocol as pr
+from smaweb.rig import protocol as pr
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)

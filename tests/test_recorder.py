@@ -13,9 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from smaweb.engine import params, recorder
-from smaweb.engine.excite import RecordingError
+from smaweb.engine import params
 from smaweb.engine.loop import Engine
+from smaweb.engine.telemetry import FIELDS
+from smaweb.recording import format, recorder, replay
+from smaweb.recording.format import RecordingError
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = 0.005  # loop.ts_s default
@@ -71,7 +73,7 @@ def test_sigkill_mid_run_loses_at_most_the_last_second(tmp_path):
     assert proc.returncode == -signal.SIGKILL  # it was killed, not finished (30 s run)
     rows = rows_of(path)  # the CSV parses: every line has every field
     header = list(rows[0])
-    assert header[: len(recorder.COLUMNS)] == [c for c, *_ in recorder.COLUMNS]
+    assert header == list(format.COLUMNS)  # one column per telemetry field, after time_s
     assert all(None not in r and None not in r.values() for r in rows)  # no short line
     t = [float(r["time_s"]) for r in rows]
     # time continuity: one row per 5 ms period (loop.ts_s), none missing, none twice
@@ -87,8 +89,9 @@ def test_sigkill_mid_run_loses_at_most_the_last_second(tmp_path):
     ran = last_wall - float(rows[0]["wall_s"])
     print(f"{len(rows)} samples, {ran:.2f} s of wall time, lost {killed - last_wall:.3f} s")
     assert {r["controller"] for r in rows} <= {"AM-SFC", "SFC"}
-    assert all(r[f] in ("0", "1") for r in rows for f in recorder.FLAGS)
-    side = json.loads(recorder.sidecar_path(path).read_text())
+    flags = [f.column for f in FIELDS if f.kind == "flag"]
+    assert all(r[f] in ("0", "1") for r in rows for f in flags)
+    side = json.loads(format.sidecar_path(path).read_text())
     complete(side, params.load(None, []), header)
     assert side["end_time"] is None  # killed: never closed
 
@@ -117,7 +120,7 @@ def test_parameter_changes_and_a_reset_are_in_the_recording(tmp_path):
     assert len(rows) == 400 and all(abs(b - a - TS) < 1e-9 for a, b in zip(t, t[1:], strict=False))
     assert float(rows[200]["loop_time_s"]) == 0.0  # the reset, after 1 s = 200 rows
     assert rows[199]["controller"] == "AM-SFC" and rows[200]["controller"] == "SFC"
-    side = json.loads(recorder.sidecar_path(path).read_text())
+    side = json.loads(format.sidecar_path(path).read_text())
     # the change is noted at the first sample taken under it (row 200, t = 1.0 s)
     assert side["changes"] == [{"time_s": pytest.approx(1.0), "values":
                                 {"controller.compensation": False}}]  # fmt: skip
@@ -138,16 +141,16 @@ def test_malformed_recording_names_the_line(tmp_path, case):
     path = tmp_path / "bad.csv"
     path.write_text(text + body + "\n")
     with pytest.raises(RecordingError, match=message):
-        recorder.read(path)
+        replay.read(path)
     with pytest.raises(RecordingError, match=message):  # as an upload
-        recorder.read(path.read_bytes(), "bad.csv")
+        replay.read(path.read_bytes(), "bad.csv")
 
 
 def test_header_and_encoding_errors_name_line_1(tmp_path):
     with pytest.raises(RecordingError, match="line 1: header lacks reference_m"):
-        recorder.read(b"time_s,position_m\n0,0\n", "x.csv")
+        replay.read(b"time_s,position_m\n0,0\n", "x.csv")
     with pytest.raises(RecordingError, match="line 2: not UTF-8"):
-        recorder.read(b"time_s,reference_m,position_m\n\xff\xfe\n", "x.csv")
+        replay.read(b"time_s,reference_m,position_m\n\xff\xfe\n", "x.csv")
 
 
 def test_serve_replay_of_a_malformed_file_exits_2_naming_the_line(tmp_path):

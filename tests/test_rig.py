@@ -22,15 +22,17 @@ import threading
 import time
 import tty
 
+import numpy as np
 import pytest
 import serial
 import serial.rfc2217
 
-from smaweb.engine import params, runner
-from smaweb.engine import protocol as pr
+from smaweb.cli import run as runner
+from smaweb.engine import params
 from smaweb.engine.closedloop import ClosedLoop
 from smaweb.engine.plant import SimulatedPlant
-from smaweb.engine.rig import SerialRig
+from smaweb.rig import protocol as pr
+from smaweb.rig.serial_rig import SerialRig
 
 TS = 0.005  # loop.ts_s, the paper's 5 ms sample time
 PY = [sys.executable, "-m", "smaweb"]
@@ -121,7 +123,14 @@ def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path
                     f"({pauses} emulator pauses)")  # fmt: skip
     p = params.load(None, list(sets))
     cl = ClosedLoop(p, SimulatedPlant(p))
-    direct = runner.summarise([cl.step()[0] for _ in range(round(duration / TS))], p)
+    recs = [cl.step()[0] for _ in range(round(duration / TS))]
+    direct = runner.summarise(
+        {
+            k: np.array([getattr(r, k) for r in recs], dtype=float)
+            for k in ("t", "y", "r", "ok", "saturated", "compensated")
+        },
+        p,
+    )
     err_rig, err_sim = out["rows"][0]["err_amsfc_mm"], direct["err_amsfc_mm"]
     assert out["rows"][0]["err_sfc_mm"] is None  # only the controller that ran is filled
     # issue 4: "an Err_track within 20 % of the same condition in direct simulation"
@@ -153,7 +162,7 @@ def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
     # own time (docs/rig-protocol.md), which the host must not be slower than.
     assert e["safe_wall"] - killed <= 2 * TS + 0.040, e["safe_wall"] - killed
     assert all(float(r["u_a2"]) == 0.0 for r in rows if e["first_bad_wall"] <= float(r["wall_s"])
-               and r["state"] == "reconnecting")  # fmt: skip
+               and r["link_state"] == "reconnecting")  # fmt: skip
     assert "safe state u = 0" in err and "reconnecting" in err
     # "restarting it reconnects without user action": the link came back and samples flowed
     assert out["link"]["reconnects"] >= 1 and e["recovered"]
@@ -267,7 +276,7 @@ def test_serial_rig_over_tcp_and_loop(procs):
     p = params.Params()
     rig = SerialRig(url, p)
     try:
-        assert rig.wait_state("connected", 10.0), rig.stats()
+        assert rig.open(10.0), rig.stats()
         cl = ClosedLoop(p, rig)
         recs = [cl.step()[0] for _ in range(100)]
         assert sum(r.ok for r in recs) > 50  # most of 100 periods bring a sample
@@ -278,7 +287,7 @@ def test_serial_rig_over_tcp_and_loop(procs):
     # loop:// echoes the host's own HELLO back: no HELLO_ACK, so never connected, never a sample
     lo = SerialRig("loop://", p)
     try:
-        assert not lo.wait_state("connected", 1.2)
+        assert not lo.open(1.2)
         assert not lo.sample().ok
         lo.command(0.1)  # does not raise, sends nothing: the link is not up
         assert lo.stats()["commands"] == 0
@@ -330,7 +339,7 @@ def test_a_dropped_link_and_a_stalled_device_are_ridden_out(procs, tmp_path):
     p = params.Params()
     rig = SerialRig(url, p)
     try:
-        assert rig.wait_state("connected", 10.0)
+        assert rig.open(10.0)
         cl = ClosedLoop(p, rig)
         seen, recs = set(), []
         end = time.monotonic() + 3.5  # the faults are over by 2.3 s, then 1.2 s to come back
@@ -354,6 +363,7 @@ def test_a_device_of_another_version_is_a_fault():
     master, slave = os.openpty()
     tty.setraw(slave)
     rig = SerialRig(os.ttyname(slave), params.Params())
+    rig.open()
     try:
         parser = pr.FrameParser()
         end = time.monotonic() + 5.0

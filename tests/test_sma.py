@@ -21,7 +21,7 @@ def test_nominal_reproduces_the_coefficients_of_19():
     # A1 = -hc pi d / (rho pi d^2/4 cp) = -0.4777 with the paper's hc, cp and NiTi's 6450 kg/m^3:
     # (19) prints it to two digits, -0.48, and that is all it can be held to (0.5 % off).
     assert round(W.A1, 2) == -0.48
-    # Delta = 0.04 l_wire with l_wire = 340 mm (Sec. IV): 13.6 mm (PAPER-NOTES: units)
+    # Delta = 0.04 l_wire with l_wire = 340 mm (Sec. IV): 13.6 mm (docs/paper.md: the units of (19))
     assert math.isclose(W.delta, 0.0136)
 
 
@@ -102,7 +102,7 @@ def test_lie_derivatives_make_z3_dot_equal_v_inside_the_band():
 
 
 def test_gamma_is_positive_in_the_band_and_vanishes_outside():
-    """gamma = (Delta - d)/I (K_M - K_A) dxi/dT B1 > 0 (PAPER-NOTES: gamma vanishes)."""
+    """gamma = (Delta - d)/I (K_M - K_A) dxi/dT B1 > 0 (docs/paper.md: gamma vanishes)."""
     b = sma.initial_branch(W)
     inside = linearize.linearise((100.0 - W.T_amb, 0.006, 0.0, 0.0), b, W, False).gamma
     cold = linearize.linearise((0.0, 0.006, 0.0, 0.0), b, W, False).gamma

@@ -7,44 +7,19 @@ than real time) and by the real-time engine thread in ``loop.py``, which only ad
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from . import sma
-from .control import ControlLaw, Decision, ReferenceModel
+from .control import ControlLaw, Decision, NominalModel
 from .estimator import ActiveModel, Differencer
 from .params import Params
 from .plant import Encoder, PlantInterface
 from .reference import reference
+from .telemetry import StepRecord
 
 # An outage of this many periods without a valid sample (50 ms, the device watchdog's time)
 # counts as a lost link: the command then ramps up from zero and the filter restarts from the
 # first sample after it. A shorter gap only zeroes u for the periods it lasts.
 OUTAGE_PERIODS = 10
-
-
-class StepRecord(NamedTuple):
-    t: float  # time of the sample, s
-    r: float  # reference, m
-    y: float  # measured position, m
-    u: float  # applied u = i^2, A^2
-    z1: float  # active-model position (posterior), m
-    z1_prior: float  # its one-step prediction before the sample: "model + estimated error"
-    f1: float
-    f2: float
-    f3: float  # estimated model error, m/s, m/s^2, m/s^3
-    d_model: float  # reference-model position, m
-    T_model: float  # reference-model temperature, degC
-    xi_model: float
-    compensated: bool
-    saturated: bool
-    cutoff: bool
-    fault: bool
-    ok: bool  # a valid sample arrived this period
-    z2: float = 0.0  # active-model velocity (posterior), m/s
-    z3: float = 0.0  # active-model acceleration (posterior), m/s^2
-    v_meas: float = 0.0  # measured velocity, backward difference of y, m/s
-    a_meas: float = 0.0  # measured acceleration, second backward difference of y, m/s^2
-    i_meas: float = 0.0  # measured current, A
 
 
 class ClosedLoop:
@@ -68,7 +43,7 @@ class ClosedLoop:
     def reset(self, *, reset_plant: bool = True) -> None:
         if reset_plant:
             self.plant.reset()
-        self.model = ReferenceModel(self.wire, self.params.plant.substeps)
+        self.model = NominalModel(self.wire, self.params.plant.substeps)
         self.diff = Differencer(self.ts)
         self.law.reset()
         self.am.reset(self.model.state.d)
@@ -136,27 +111,12 @@ class ClosedLoop:
         self.u_last = dec.u
         T_model, xi_model, d_model = self.model.T, self.model.xi, self.model.state.d
         f = self.am.f
-        sat = dec.command.saturated if dec.command is not None else False
+        sat = dec.actuation.saturated if dec.actuation is not None else False
         rec = StepRecord(
-            t,
-            r[0],
-            y,
-            dec.u,
-            self.am.z[0],
-            z1_prior,
-            *f,
-            d_model,
-            T_model,
-            xi_model,
-            dec.compensated,
-            sat,
-            dec.cutoff,
-            dec.fault,
-            s.ok,
-            self.am.z[1],
-            self.am.z[2],
-            Y[1],
-            Y[2],
-            s.current_a,
-        )
+            t=t, r=r[0], y=y, u=dec.u, i_meas=s.current_a, v_meas=Y[1], a_meas=Y[2],
+            z1=self.am.z[0], z2=self.am.z[1], z3=self.am.z[2], z1_prior=z1_prior,
+            f1=f[0], f2=f[1], f3=f[2], d_model=d_model, T_model=T_model, xi_model=xi_model,
+            compensated=dec.compensated, saturated=sat, cutoff=dec.cutoff, fault=dec.fault,
+            stop=self.stop, ok=s.ok,
+        )  # fmt: skip
         return rec, dec

@@ -1,10 +1,11 @@
-"""Controllers: SFC (14)-(15) on the reference model, AM-SFC (16)-(17) on the active model.
+"""Controllers: SFC (14)-(15) on the nominal model, AM-SFC (16)-(17) on the active model.
 
-Temperature is not measured: both laws take x1 from the *reference model*, the nominal model
-(19) driven by the applied current. SFC also takes d, d', d'' from it, so it never sees the
-encoder: its error is the model error. AM-SFC takes them from the Kalman filter and cancels the
-estimated f3: with (11) ``z3' = v + f3``, the applied virtual input is ``v - f3_hat`` (slip 4 of
-PAPER-NOTES: (17)'s sign depends on the convention of (10); this one cancels the error).
+Temperature is not measured: both laws take x1 from the *nominal model* (the paper's "reference
+model": the identified model (19) driven by the applied current). SFC also takes d, d', d'' from
+it, so it never sees the encoder: its error is the model error. AM-SFC takes them from the Kalman
+filter and cancels the estimated f3: with (11) ``z3' = v + f3``, the applied virtual input is
+``v - f3_hat`` (docs/paper.md, slip 4: (17)'s sign depends on the convention of (10); this one
+cancels the error).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from .params import Controller as ControllerParams
 from .sma import Wire
 
 
-class ReferenceModel:
+class NominalModel:
     """The controller's nominal model, integrated with the applied u, one period at a time."""
 
     def __init__(self, wire: Wire, n_sub: int):
@@ -44,7 +45,9 @@ class ReferenceModel:
 class Decision(NamedTuple):
     u: float  # applied, A^2
     v: float  # z3' the active model expects under u (the filter's input), m/s^3
-    command: linearize.Command | None  # None when u was forced (STOP, cut-off, fault, open loop)
+    actuation: (
+        linearize.Actuation | None
+    )  # None when u was forced (STOP, cut-off, fault, open loop)
     compensated: bool  # AM-SFC (True) or SFC
     cutoff: bool  # model temperature at or above the cut-off: u = 0
     fault: bool  # a NaN or inf was caught: u = 0
@@ -74,7 +77,7 @@ class ControlLaw:
     def retune(self, p: ControllerParams) -> None:
         self.p = p
 
-    def law(self, r, model: ReferenceModel, z, f3: float, compensated: bool):
+    def law(self, r, model: NominalModel, z, f3: float, compensated: bool):
         """The unguarded command of (15) or (17)."""
         p, s = self.p, model.state
         if compensated:  # (16)-(17) on the active model's states
@@ -86,7 +89,7 @@ class ControlLaw:
         from_position = compensated and p.phase_from == "position"
         return linearize.command(v, x, s.branch, model.wire, p.u_max, p.gamma_min, from_position)
 
-    def decide(self, r, model: ReferenceModel, z, f, *, stop=False, skip=False, u_open=None):
+    def decide(self, r, model: NominalModel, z, f, *, stop=False, skip=False, u_open=None):
         """The command to apply this period; ``u_open`` bypasses the law (open loop).
 
         ``stop`` (STOP, a lost link) and ``skip`` (one period without a valid sample) both give
@@ -101,16 +104,16 @@ class ControlLaw:
         if not all(math.isfinite(x) for x in values):
             self.fault = True
         forced = self.fault or stop or cutoff
-        cmd = None
+        act = None
         if u_open is not None:
             u = u_open
         else:
-            cmd = self.law(r, model, z, f[2], compensated)
+            act = self.law(r, model, z, f[2], compensated)
             switched = self.mode is not None and compensated != self.mode
             if switched or (self.was_forced and not forced):
-                self.offset = self.u_last - cmd.u  # no jump at the switch or the resume
+                self.offset = self.u_last - act.u  # no jump at the switch or the resume
             self.offset *= math.exp(-self.ts / p.bumpless_s) if p.bumpless_s > 0 else 0.0
-            u = cmd.u + self.offset
+            u = act.u + self.offset
             self.mode = compensated
         self.was_forced = forced
         if not math.isfinite(u):
@@ -123,4 +126,4 @@ class ControlLaw:
         if not math.isfinite(v):
             self.fault, u, v = True, 0.0, 0.0
         self.u_last = u
-        return Decision(u, v, cmd, compensated, cutoff, self.fault)
+        return Decision(u, v, act, compensated, cutoff, self.fault)

@@ -2,7 +2,7 @@
 
 Extended state ``Z^a = (z1, z2, z3, f1, f2, f3)``: position, velocity, acceleration of the
 linearised chain (9) and the model error f, a random walk (10). Discretised with Ts (12):
-``A_d = exp(A_c Ts)`` for the chain of integrators (slip 1 of PAPER-NOTES: no 1 at row 1,
+``A_d = exp(A_c Ts)`` for the chain of integrators (docs/paper.md, slip 1: no 1 at row 1,
 column 3), ``B_fd = Ts B_f`` with ``B_f = I``, ``A_fd = I``.
 
 Measurements, as on the rig (``measurement = "full"``): ``Y = (x2, x3, x3')`` with velocity and

@@ -22,27 +22,25 @@ c and I are identifiable when the sines cool the wire into martensite, where K(x
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import sys
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from . import modelsim, sma
-from .excite import (
-    PHASE_DYNAMIC,
-    PHASE_STATIC,
-    Recording,
-    RecordingError,
-    excite_main,  # noqa: F401  (the CLI's entry point lives with the signal)
-    read_recording,
-)
-from .excite import segments as excite_segments
+from .excitation import PHASE_DYNAMIC, PHASE_STATIC, ExcitationRecord
+from .excitation import segments as excite_segments
 from .params import Nominal, Params
+
+
+class IdentificationError(ValueError):
+    """A record identification cannot use (a phase missing); the message says what."""
+
+
+def _quiet(line: str) -> None:
+    pass
+
 
 # The paper's symbols -> nominal.* keys.
 FIELDS = {"As": "as_c", "Af": "af_c", "Ms": "ms_c", "Mf": "mf_c", "hc": "hc_w_m2k",
@@ -87,7 +85,7 @@ class Coordinates:
 class Problem:
     """Residuals x_est - x of (18) on a subset of samples, as a function of coordinates z."""
 
-    def __init__(self, rec: Recording, n: Nominal, names, mask, n_sub: int, upto: int):
+    def __init__(self, rec: ExcitationRecord, n: Nominal, names, mask, n_sub: int, upto: int):
         self.rec, self.coords, self.n_sub = rec, Coordinates(n, names), n_sub
         self.mask = mask & np.isfinite(rec.position)
         self.upto = upto  # simulate samples [0, upto): no further than the residuals need
@@ -133,7 +131,7 @@ def covariance(J: np.ndarray, r: np.ndarray) -> np.ndarray:
     return s2 * np.linalg.pinv(J.T @ J)
 
 
-def fit_phase(prob: Problem, label: str, log=print, max_nfev: int = 60) -> PhaseResult:
+def fit_phase(prob: Problem, label: str, log=_quiet, max_nfev: int = 60) -> PhaseResult:
     """Levenberg-Marquardt on (18) over the problem's coordinates; a progress line per iteration."""
     last: dict[str, np.ndarray] = {}
     it = [0]
@@ -163,7 +161,7 @@ def fit_phase(prob: Problem, label: str, log=print, max_nfev: int = 60) -> Phase
     )  # fmt: skip
 
 
-def phase_masks(rec: Recording, p: Params) -> tuple[np.ndarray, np.ndarray]:
+def phase_masks(rec: ExcitationRecord, p: Params) -> tuple[np.ndarray, np.ndarray]:
     """Samples of the triangle (phase 1) and of the sines (phase 2)."""
     if rec.phase is not None:
         return rec.phase == PHASE_STATIC, rec.phase == PHASE_DYNAMIC
@@ -171,7 +169,7 @@ def phase_masks(rec: Recording, p: Params) -> tuple[np.ndarray, np.ndarray]:
     return rec.t < t_tri - 0.5 * rec.ts, rec.t >= t_tri - 0.5 * rec.ts
 
 
-def band_labels(rec: Recording, p: Params) -> list[tuple[str, np.ndarray]]:
+def band_labels(rec: ExcitationRecord, p: Params) -> list[tuple[str, np.ndarray]]:
     """(label, mask) per frequency band, in the order played."""
     if rec.band_hz is None:
         return [("all", np.ones(rec.n, dtype=bool))]
@@ -181,7 +179,7 @@ def band_labels(rec: Recording, p: Params) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def err_model(rec: Recording, d: np.ndarray, bands) -> dict[str, float]:
+def err_model(rec: ExcitationRecord, d: np.ndarray, bands) -> dict[str, float]:
     """Err_model (20) per band: mean |x_model - x_actual|, in m."""
     ok = np.isfinite(rec.position)
     return {k: float(np.mean(np.abs(d[m & ok] - rec.position[m & ok]))) for k, m in bands}
@@ -196,7 +194,6 @@ class Identification:
     err_start: dict[str, float]  # Err_model (20) per band of the start model, m
     err_fit: dict[str, float]  # ... of the identified model, m
     joint: dict[str, object]
-    wall_s: float
 
     def values(self) -> dict[str, float]:
         return {k: getattr(self.result, FIELDS[k]) for k in FIELDS}
@@ -223,8 +220,8 @@ def rescaled(n: Nominal, k: float) -> Nominal:
     )  # fmt: skip
 
 
-def identify(rec: Recording, p: Params, *, rounds: int = 6, tol: float = 1e-5,
-             log=print) -> Identification:  # fmt: skip
+def identify(rec: ExcitationRecord, p: Params, *, rounds: int = 6, tol: float = 1e-5,
+             log=_quiet) -> Identification:  # fmt: skip
     """The paper's two phases with hc held at its start value (see the module docstring).
 
     Phase 1 fits (As, Af, Ms, Mf) on the triangle with cp, c, I held; phase 2 fits (cp, c, I)
@@ -232,11 +229,10 @@ def identify(rec: Recording, p: Params, *, rounds: int = 6, tol: float = 1e-5,
     is repeated (block coordinate descent) until no parameter moves by more than ``tol``
     relative, at most ``rounds`` times.
     """
-    wall = time.perf_counter()
     n_sub = p.plant.substeps
     m1, m2 = phase_masks(rec, p)
     if not m1.any() or not m2.any():
-        raise RecordingError("the recording needs both the triangle (phase 1) and the sines")
+        raise IdentificationError("the recording needs both the triangle (phase 1) and the sines")
     upto1 = int(np.flatnonzero(m1)[-1]) + 1
     plan = (([k for k in STATIC if k != HELD], m1, upto1, "phase 1 (static, triangle)"),
             ([k for k in DYNAMIC if k != HELD], m2, rec.n, "phase 2 (dynamic, sines)"))  # fmt: skip
@@ -255,11 +251,10 @@ def identify(rec: Recording, p: Params, *, rounds: int = 6, tol: float = 1e-5,
     err_fit = err_model(rec, simulate(n, rec.u, rec.ts, n_sub), bands)
     joint = joint_check(rec, n, n_sub)
     final = phases[-len(plan) :]  # the last round's phases hold the values returned
-    return Identification(p.nominal, n, final, r, err_start, err_fit, joint,
-                          time.perf_counter() - wall)  # fmt: skip
+    return Identification(p.nominal, n, final, r, err_start, err_fit, joint)
 
 
-def joint_check(rec: Recording, n: Nominal, n_sub: int) -> dict[str, object]:
+def joint_check(rec: ExcitationRecord, n: Nominal, n_sub: int) -> dict[str, object]:
     """Identifiability of all eight together: the Jacobian's weakest direction and joint CIs.
 
     J is taken on all samples in relative parameters (value / identified value), so a singular
@@ -303,8 +298,7 @@ def report_lines(res: Identification) -> list[str]:
                f"{j['weakest_rms_m_per_pct']:.2g} m rms per 1 % (noise {j['noise_rms_m']:.2g} m, "
                f"strongest direction {j['strongest_rms_m_per_pct']:.2g} m)")  # fmt: skip
     sims = sum(ph.sims for ph in res.phases)
-    out.append(f"{res.rounds} rounds of the two phases; last round {sims} simulations; "
-               f"{res.wall_s:.1f} s")  # fmt: skip
+    out.append(f"{res.rounds} rounds of the two phases; last round {sims} simulations")
     return out
 
 
@@ -321,7 +315,6 @@ def to_json(res: Identification, recording: str) -> dict:
     out["held"] = HELD
     out["joint"] = res.joint
     out["rounds"] = res.rounds
-    out["wall_s"] = res.wall_s
     out["recording"] = recording
     return out
 
@@ -337,21 +330,3 @@ def to_toml(res: Identification, recording: str) -> str:
         note = f"  # {tag[0]}, identified" if tag and tag[0] != HELD else ""
         lines.append(f"{f.name} = {value!r}{note}")
     return "\n".join(lines) + "\n"
-
-
-def identify_main(args, p: Params) -> int:
-    """``smaweb identify RECORDING.csv [--json PATH] [--toml PATH]``."""
-    try:
-        rec = read_recording(args.recording)
-        print(f"smaweb identify {args.recording}: {rec.n} samples at {1e3 * rec.ts:g} ms, "
-              f"{rec.n * rec.ts:.0f} s; start: the nominal model of the parameters")  # fmt: skip
-        res = identify(rec, p, log=lambda line: print(line, flush=True))
-    except RecordingError as e:
-        print(f"smaweb identify: {e}", file=sys.stderr)
-        return 2
-    print("\n".join(report_lines(res)))
-    if args.json:
-        Path(args.json).write_text(json.dumps(to_json(res, args.recording), indent=2) + "\n")
-    if args.toml:
-        Path(args.toml).write_text(to_toml(res, args.recording))
-    return 0

@@ -8,7 +8,7 @@ With ``c(x) = x2`` the Lie derivatives of (8) are
 
 where ``z3`` is the acceleration: the model's a3 for the reference model, the filter's estimate
 for the active model (using a3(d, d') of estimated states there closes a (c/I)^2 = 4e4 1/s^2
-loop on the velocity that diverged in trials, see PAPER-NOTES). alpha = -L_a^3 c / gamma.
+loop on the velocity that diverged in trials, docs/paper.md). alpha = -L_a^3 c / gamma.
 
 The state a law evaluates this at is ``x = (x1, d, d', z3)``: x1 always from the reference model
 (temperature is not measured). The phase xi comes either from x1 on the model's branch
@@ -30,7 +30,7 @@ class Linearisation(NamedTuple):
     gamma: float  # L_b L_a^2 c, m/(s^3 A^2)
 
 
-class Command(NamedTuple):
+class Actuation(NamedTuple):
     u: float  # the current squared to apply, A^2, in [0, u_max]
     heating: bool  # the branch of (3) the command was computed on
     gamma: float  # gamma after the floor
@@ -60,8 +60,8 @@ def linearise(x, b: Branch, w: Wire, from_position: bool) -> Linearisation:
 
 def command(
     v: float, x, b: Branch, w: Wire, u_max: float, gamma_min: float, from_position: bool = False
-) -> Command:
-    """u for the virtual input v (15), with the branch choice of PAPER-NOTES.
+) -> Actuation:
+    """u for the virtual input v (15), with the branch choice of docs/paper.md.
 
     Compute u on the heating and on the cooling branch (each as if switched to it at the present
     temperature); keep the one whose T' = A1 x1 + B1 u has that branch's sign (the present
@@ -76,10 +76,12 @@ def command(
         u = min(max(u_raw, 0.0), u_max)
         rate = rate0 + w.B1 * u
         if (rate > 0.0) if heating else (rate < 0.0):
-            return Command(u, heating, gamma, u != u_raw, gamma != lin.gamma, False)
+            return Actuation(u, heating, gamma, u != u_raw, gamma != lin.gamma, False)
     lin = linearise(x, b, w, from_position)
     u_hold = min(max(-rate0 / w.B1, 0.0), u_max)
-    return Command(u_hold, b.heating, max(lin.gamma, gamma_min), False, lin.gamma < gamma_min, True)
+    return Actuation(
+        u_hold, b.heating, max(lin.gamma, gamma_min), False, lin.gamma < gamma_min, True
+    )
 
 
 def model_input(u: float, x, b: Branch, w: Wire, from_position: bool = False) -> float:

@@ -2,10 +2,10 @@
 
 Public API (the dashboard, ``smaweb run`` and the rig all go through it)::
 
-    eng = Engine(params, plant=None, *, simulated=None, time_fn=time.perf_counter,
-                 sleep_fn=time.sleep, capacity=None)
+    eng = Engine(params, plant=None, *, time_fn=time.perf_counter, sleep_fn=time.sleep,
+                 capacity=None)
     eng.start()                      # the engine thread (daemon), returns at once
-    fut = eng.submit(Command("set", {"controller.k1": 9000.0}))   # or submit("pause")
+    fut = eng.submit(Command(Kind.SET, {"controller.k1": 9000.0}))   # or submit("pause")
     fut.result(timeout=1.0)          # the Params now applied; raises ParamError/EngineError
     eng.snapshot(seconds=30.0)       # dict field -> np.ndarray copies, see telemetry.FIELDS
     eng.status()                     # dict: steps, t_s, overruns, late_p99_s, error, ...
@@ -14,17 +14,18 @@ Public API (the dashboard, ``smaweb run`` and the rig all go through it)::
     eng.run_for(10.0)                # headless: 10 s of loop time in the caller's thread
     eng.add_listener(fn)             # fn(row) after every step, in the engine thread
     eng.params, eng.running, eng.error, eng.paused, eng.steps, eng.overruns   # read-only
-    eng.telemetry                    # the ring buffer (telemetry.Telemetry); snapshot() copies
+    eng.telemetry                    # the ring buffer (telemetry.RingBuffer); snapshot() copies
 
-``eng.loop`` (the ``ClosedLoop``) and ``eng.plant`` belong to the engine thread while it runs:
-change them only through commands.
+``eng.closed_loop`` (the ``ClosedLoop``) and ``eng.plant`` belong to the engine thread while it
+runs: change them only through commands.
 
 ``plant`` is anything with the ``PlantInterface`` (``SimulatedPlant`` by default, the serial
-rig later); ``simulated`` (default: the plant is a ``SimulatedPlant``) allows pause,
-single-step and speeds other than x1, which make no sense on real hardware.
+rig). A simulated plant (one with a ``truth()``) allows pause, single-step and speeds other than
+x1, which make no sense on real hardware; a paced plant (a rig: its ``command`` waits for the
+device's next sample) sets the rate itself, so the loop does not sleep for it.
 
-Commands (``Command(kind, value)``) queue up and are applied by the engine thread only
-between two steps, never during one:
+Commands (``Command(kind, value)``, ``kind`` a :class:`Kind` or its name) queue up and are
+applied by the engine thread only between two steps, never during one:
 
 ======================  ====================================================================
 ``set``, {key: value}   new parameters via ``params.with_values`` (refused: ParamError)
@@ -44,12 +45,16 @@ that ends after the next deadline counts as an overrun and the deadlines it miss
 Faults: an exception inside a step commands the plant with u = 0, is logged with its traceback,
 is kept in ``status()["error"]`` and stops stepping; the thread lives on and ``reset`` recovers.
 
-Listeners (``add_listener(fn)``) get each telemetry row (a tuple in ``telemetry.FIELDS`` order)
-in the engine thread, right after the step; they must be quick (a CSV line, not a plot).
+Listeners (``add_listener(fn)``) get each telemetry row (a tuple in ``telemetry.FIELDS`` order,
+``telemetry.INDEX`` by name) in the engine thread, right after the step; they must be quick
+(a queue put, not a plot). ``status()`` is what the engine thread last published (counters,
+STOP, fault, error) plus percentiles over the telemetry: other threads never read the closed
+loop itself.
 """
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 import queue
@@ -64,16 +69,12 @@ from typing import Any
 import numpy as np
 
 from . import params as params_mod
-from . import sma
 from .closedloop import ClosedLoop
 from .params import Params
 from .plant import PlantInterface, SimulatedPlant
-from .telemetry import Telemetry, capacity_for
+from .telemetry import NO_LINK, NO_TRUTH, Link, RingBuffer, Timing, capacity_for
 
 log = logging.getLogger("smaweb.engine")
-
-KINDS = ("set", "estop", "pause", "resume", "step", "speed", "reset", "reset_filter")
-SIM_ONLY = ("pause", "resume", "step", "speed")
 NAN = float("nan")
 
 
@@ -81,30 +82,64 @@ class EngineError(RuntimeError):
     """A command the engine refuses (wrong kind, simulation-only on a rig, ...)."""
 
 
+class Kind(enum.Enum):
+    SET = "set"
+    ESTOP = "estop"
+    PAUSE = "pause"
+    RESUME = "resume"
+    STEP = "step"
+    SPEED = "speed"
+    RESET = "reset"
+    RESET_FILTER = "reset_filter"
+
+
+SIM_ONLY = frozenset((Kind.PAUSE, Kind.RESUME, Kind.STEP, Kind.SPEED))
+
+
 @dataclass(frozen=True)
 class Command:
-    kind: str
+    kind: Kind
     value: Any = None
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise EngineError(f"command {self.kind!r}: unknown, expected one of {KINDS}")
+        if not isinstance(self.kind, Kind):
+            try:
+                object.__setattr__(self, "kind", Kind(self.kind))
+            except ValueError:
+                names = ", ".join(k.value for k in Kind)
+                raise EngineError(
+                    f"command {self.kind!r}: unknown, expected one of {names}"
+                ) from None
+
+
+@dataclass(frozen=True)
+class Published:
+    """What the engine thread last made known to the other threads (``status()``)."""
+
+    steps: int = 0
+    overruns: int = 0
+    skipped: int = 0
+    commands: int = 0
+    refused: int = 0
+    paused: bool = False
+    stop: bool = False
+    fault: bool = False
+    error: dict | None = None
 
 
 class Engine:
     """The closed loop on a clock, with a command queue and telemetry. See the module doc."""
 
     def __init__(self, p: Params, plant: PlantInterface | None = None, *,
-                 simulated: bool | None = None, time_fn: Callable[[], float] = time.perf_counter,
+                 time_fn: Callable[[], float] = time.perf_counter,
                  sleep_fn: Callable[[float], None] = time.sleep,
                  capacity: int | None = None):  # fmt: skip
         self.plant = plant if plant is not None else SimulatedPlant(p)
-        self.simulated = isinstance(self.plant, SimulatedPlant) if simulated is None else simulated
+        self.simulated = self.plant.truth() is not None
         self.time_fn, self.sleep_fn = time_fn, sleep_fn
         self._p = p
-        self._true_nominal = p.nominal  # the simulated wire; the Nominal folder edits the model
-        self.loop = ClosedLoop(p, self.plant)
-        self.telemetry = Telemetry(capacity or capacity_for(p.loop.ts_s))
+        self.closed_loop = ClosedLoop(p, self.plant)
+        self.telemetry = RingBuffer(capacity or capacity_for(p.loop.ts_s))
         self._queue: queue.SimpleQueue[tuple[Command, Future]] = queue.SimpleQueue()
         self._listeners: list[Callable[[tuple], None]] = []
         self._halt = threading.Event()
@@ -117,6 +152,17 @@ class Engine:
         self._pending_steps = 0
         self.error: dict[str, Any] | None = None
         self.steps = self.overruns = self.skipped = self.commands = self.refused = 0
+        self._published = Published()
+        self._handlers = {
+            Kind.SET: lambda v: self._set(dict(v)),
+            Kind.SPEED: lambda v: self._set({"loop.speed": v}),
+            Kind.ESTOP: self._estop,
+            Kind.PAUSE: lambda v: self._pause(True),
+            Kind.RESUME: lambda v: self._pause(False),
+            Kind.STEP: self._single_step,
+            Kind.RESET: lambda v: self._reset(),
+            Kind.RESET_FILTER: lambda v: self.closed_loop.reset_filter(),
+        }
 
     # -- public API ------------------------------------------------------------------------
     @property
@@ -148,9 +194,9 @@ class Engine:
         still joins it and commands u = 0."""
         self._halt.set()
 
-    def submit(self, cmd: Command | str, value: Any = None) -> Future:
+    def submit(self, cmd: Command | Kind | str, value: Any = None) -> Future:
         """Queue a command for the next gap between steps; the Future resolves when applied."""
-        if isinstance(cmd, str):
+        if not isinstance(cmd, Command):
             cmd = Command(cmd, value)
         fut: Future = Future()
         self._queue.put((cmd, fut))
@@ -174,21 +220,23 @@ class Engine:
         self._listeners.append(fn)
 
     def status(self, window_s: float = 10.0) -> dict[str, Any]:
-        """Counters, and lateness/compute percentiles over the last ``window_s`` of steps."""
+        """What the engine thread published last, and lateness/compute percentiles over the
+        last ``window_s`` of steps (from the telemetry)."""
         s = self.snapshot(window_s, ("t", "sched", "late", "compute"))
         n = s["t"].size
         pct = (lambda a, q: float(np.percentile(a, q))) if n else (lambda a, q: NAN)
         span = float(s["sched"][-1] - s["sched"][0]) if n > 1 else 0.0
+        pub, p = self._published, self._p
         return {
-            "running": self.running, "simulated": self.simulated, "paused": self.paused,
-            "stop": self.loop.stop, "speed": self._p.loop.speed, "ts_s": self._p.loop.ts_s,
-            "steps": self.steps, "t_s": float(s["t"][-1]) if n else 0.0,
-            "overruns": self.overruns, "skipped": self.skipped,
-            "commands": self.commands, "refused": self.refused,
+            "running": self.running, "simulated": self.simulated, "paused": pub.paused,
+            "stop": pub.stop, "speed": p.loop.speed, "ts_s": p.loop.ts_s,
+            "steps": pub.steps, "t_s": float(s["t"][-1]) if n else 0.0,
+            "overruns": pub.overruns, "skipped": pub.skipped,
+            "commands": pub.commands, "refused": pub.refused,
             "rate_hz": (n - 1) / span if span > 0 else NAN,
             "late_p50_s": pct(s["late"], 50), "late_p99_s": pct(s["late"], 99),
             "compute_p50_s": pct(s["compute"], 50), "compute_p99_s": pct(s["compute"], 99),
-            "fault": self.loop.law.fault, "error": self.error,
+            "fault": pub.fault, "error": pub.error,
         }  # fmt: skip
 
     # -- the thread ------------------------------------------------------------------------
@@ -205,7 +253,7 @@ class Engine:
             now = self.time_fn()
             if self._reanchor:
                 self._t0, self._k, deadline, self._reanchor = now, 0, now, False
-            elif deadline > now:
+            elif deadline > now and not self.plant.paced:  # a paced plant waits in command()
                 self.sleep_fn(deadline - now)
                 now = self.time_fn()
             self._tick(deadline, now)
@@ -218,29 +266,31 @@ class Engine:
             if self.paused:
                 self._pending_steps -= 1
             stepped = self._step(deadline, now)
-        if self._reanchor:
-            return
-        self._k += 1
-        end = self.time_fn()
-        period = self._period()
-        if end > self._t0 + self._k * period:  # ran past the next deadline
-            self.overruns += stepped
-            k_next = math.floor((end - self._t0) / period) + 1
-            self.skipped += k_next - self._k
-            self._k = k_next
+        if not self._reanchor:
+            self._k += 1
+            end = self.time_fn()
+            period = self._period()
+            if end > self._t0 + self._k * period:  # ran past the next deadline
+                self.overruns += stepped
+                k_next = math.floor((end - self._t0) / period) + 1
+                self.skipped += k_next - self._k
+                self._k = k_next
+        self._publish()
+
+    def _publish(self) -> None:
+        self._published = Published(
+            self.steps, self.overruns, self.skipped, self.commands, self.refused, self.paused,
+            self.closed_loop.stop, self.closed_loop.law.fault, self.error,
+        )  # fmt: skip
 
     def _step(self, deadline: float, start: float) -> bool:
         try:
-            rec, _ = self.loop.step()
+            wall = time.time()
+            rec, _ = self.closed_loop.step()
             end = self.time_fn()
-            d, T, xi, v = self._truth()
-            row = (
-                rec.t, deadline - self._wall0, start - deadline, end - start,
-                rec.r, rec.y, rec.u, rec.z1, rec.f1, rec.f2, rec.f3,
-                rec.d_model, rec.T_model, rec.xi_model, d, T, xi,
-                rec.compensated, rec.saturated, rec.cutoff, rec.fault, rec.ok, self.loop.stop,
-                rec.z2, rec.z3, rec.v_meas, rec.a_meas, rec.i_meas, v,
-            )  # fmt: skip
+            truth = self.plant.truth() or NO_TRUTH
+            row = rec + Timing(wall, deadline - self._wall0, start - deadline, end - start)
+            row += truth + self._link()
             self.telemetry.append(row)
             self.steps += 1
             for fn in self._listeners:
@@ -250,11 +300,11 @@ class Engine:
             self._fault(e)
             return False
 
-    def _truth(self) -> tuple[float, float, float, float]:
-        if not self.simulated:
-            return NAN, NAN, NAN, NAN
-        pl = self.plant
-        return pl.state.d, pl.temperature_c, pl.xi, pl.state.v
+    def _link(self) -> tuple:
+        if self.simulated:
+            return NO_LINK
+        ls = self.plant.link()
+        return Link(int(ls.state), ls.tel_seq, ls.cmd_seq)
 
     def _fault(self, e: BaseException) -> None:
         tb = traceback.format_exc()
@@ -277,36 +327,30 @@ class Engine:
             except queue.Empty:
                 return
             try:
-                result = self._apply(cmd)
+                if cmd.kind in SIM_ONLY and not self.simulated:
+                    raise EngineError(
+                        f"command {cmd.kind.value!r}: only in simulation, not on a rig"
+                    )
+                self._handlers[cmd.kind](cmd.value)
             except Exception as e:  # noqa: BLE001 - refused; reported through the Future
                 self.refused += 1
                 fut.set_exception(e)
             else:
                 self.commands += 1
-                fut.set_result(result)
+                fut.set_result(self._p)
 
-    def _apply(self, cmd: Command) -> Params:
-        kind, value = cmd.kind, cmd.value
-        if kind in SIM_ONLY and not self.simulated:
-            raise EngineError(f"command {kind!r}: only in simulation, not on a rig")
-        if kind == "set":
-            self._set(dict(value))
-        elif kind == "speed":
-            self._set({"loop.speed": value})
-        elif kind == "estop":
-            self.loop.stop = bool(value)
-        elif kind == "pause":
+    def _estop(self, value) -> None:
+        self.closed_loop.stop = bool(value)
+
+    def _pause(self, paused: bool) -> None:
+        if paused:
             self.paused = True
-        elif kind == "resume":
+        else:
             self.paused, self._pending_steps, self._reanchor = False, 0, True
-        elif kind == "step":
-            if self.paused:
-                self._pending_steps += 1 if value is None else int(value)
-        elif kind == "reset":
-            self._reset()
-        elif kind == "reset_filter":
-            self.loop.reset_filter()
-        return self._p
+
+    def _single_step(self, n) -> None:
+        if self.paused:
+            self._pending_steps += 1 if n is None else int(n)
 
     def _set(self, values: dict[str, Any]) -> None:
         new = params_mod.with_values(self._p, values)
@@ -317,14 +361,12 @@ class Engine:
             if not self.simulated:
                 raise EngineError("loop.speed: only in simulation, a rig runs in real time")
             self._reanchor = True
-        self.loop.retune(new)
-        if (new.plant != old.plant) and self.simulated:
-            wire = sma.plant_wire(self._true_nominal, new.plant)
-            self.plant.retune(new, wire=wire)
+        self.closed_loop.retune(new)
+        self.plant.retune(new)
         self._p = new
 
     def _reset(self) -> None:
-        self.loop.reset()
+        self.closed_loop.reset()
         self.error = None
         self.telemetry.clear()
         self.steps = self.overruns = self.skipped = 0

@@ -1,4 +1,10 @@
-"""Performance indices: Err (20), Err_track (21) and the share of steps in saturation."""
+"""Performance indices: Err (20), Err_track (21) and the share of steps in saturation.
+
+:func:`err_track_mm` is the one sample rule for (21), used by the dashboard, ``smaweb run``, the
+Replay tab and the experiments alike: the samples from ``t_from`` on (the end of the warm-up
+period, or the start of the window shown) that are valid (a sample arrived, ``ok``) and, when
+``controller`` is given, that ran under the controller of the last such sample.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,29 @@ def mean_abs_error(x, x_ref) -> float:
     if x.shape != x_ref.shape or x.size == 0:
         raise ValueError(f"need two equal, non-empty series, got {x.shape} and {x_ref.shape}")
     return float(np.mean(np.abs(x - x_ref)))
+
+
+def track_mask(t, ok=None, controller=None, *, t_from: float = 0.0) -> np.ndarray:
+    """The samples Err_track (21) is taken over: ``t >= t_from``, ``ok`` (if given) and, if
+    ``controller`` is given, the controller of the newest such sample."""
+    m = np.asarray(t, dtype=float) >= t_from
+    if ok is not None:
+        m &= np.asarray(ok, dtype=float) > 0.5
+    if controller is not None and m.any():
+        c = np.asarray(controller)
+        m &= c == c[np.flatnonzero(m)[-1]]
+    return m
+
+
+def err_track_mm(t, y, r, ok=None, controller=None, *, t_from: float = 0.0) -> float:
+    """Err_track (21) in mm over :func:`track_mask`'s samples; NaN when there are none.
+
+    ``t`` in s, ``y`` (measured) and ``r`` (reference) in m, equal-length arrays.
+    """
+    m = track_mask(t, ok, controller, t_from=t_from)
+    if not m.any():
+        return float("nan")
+    return 1e3 * mean_abs_error(np.asarray(y)[m], np.asarray(r)[m])
 
 
 def reduction_pct(err_before: float, err_after: float) -> float:

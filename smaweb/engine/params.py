@@ -10,8 +10,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 G = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
@@ -298,21 +298,25 @@ def with_values(p: Params, values: dict[str, Any]) -> Params:
     return out
 
 
-def load(config: str | Path | None = None, sets: list[str] | tuple[str, ...] = ()) -> Params:
-    """Defaults, then the TOML file ``config``, then ``--set section.key=value`` overrides."""
+def parse_toml(text: str, source: str = "--config") -> dict[str, Any]:
+    """A TOML text as ``{"section.key": value}``; ParamError names ``source`` if it is not."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParamError(f"{source}: not valid TOML ({e})") from None
     values: dict[str, Any] = {}
-    if config is not None:
-        try:
-            data = tomllib.loads(Path(config).read_text())
-        except FileNotFoundError:
-            raise ParamError(f"--config {config}: no such file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ParamError(f"--config {config}: not valid TOML ({e})") from None
-        for section, table in data.items():
-            if not isinstance(table, dict):
-                raise ParamError(f"{section} = {table!r}: expected a [{section}] table")
-            for k, v in table.items():
-                values[f"{section}.{k}"] = v
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise ParamError(f"{section} = {table!r}: expected a [{section}] table")
+        for k, v in table.items():
+            values[f"{section}.{k}"] = v
+    return values
+
+
+def load(config: Mapping[str, Any] | None = None, sets: list[str] | tuple[str, ...] = ()) -> Params:
+    """Defaults, then ``config`` (``{"section.key": value}``, e.g. from :func:`parse_toml`),
+    then ``--set section.key=value`` overrides."""
+    values: dict[str, Any] = dict(config or {})
     for item in sets:
         name, eq, text = item.partition("=")
         if not eq:

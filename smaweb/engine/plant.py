@@ -1,4 +1,4 @@
-"""Simulated plant: fixed-step integration of (1)-(5), the encoder, and the Plant interface.
+"""Simulated plant: fixed-step integration of (1)-(5), the encoder, and the PlantInterface.
 
 The mechanics of (1) are stiff (a pole near -1000 1/s at 0.1 kg, c/I = 1000 1/s): explicit RK4
 at 5 ms diverges there. Each sub-step therefore solves the spring-damper exactly with the
@@ -9,15 +9,17 @@ mismatch). Within one sample u is held, so T is monotone and the branch of (3) c
 
 from __future__ import annotations
 
+import enum
 import math
 import random
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
 from . import sma
 from .params import Params
 from .sma import Branch, Wire
+from .telemetry import Truth
 
 
 class WireState(NamedTuple):
@@ -72,8 +74,8 @@ def _temperature_step(x1: float, u: float, h: float, b: Branch, w: Wire) -> floa
     return x1 + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
 
 
-def advance(s: WireState, u: float, dt: float, w: Wire, n_sub: int, force_n_I: float = 0.0):
-    """The state after ``dt`` with ``u`` held; ``force_n_I`` is an extra force over I (m/s^2).
+def advance(s: WireState, u: float, dt: float, w: Wire, n_sub: int) -> WireState:
+    """The state after ``dt`` with ``u`` held.
 
     The temperature goes in one step; the mechanics in ``n_sub`` exact spring-damper steps, each
     with the stiffness at its mid temperature (linear in time between the ends: the error of
@@ -90,7 +92,7 @@ def advance(s: WireState, u: float, dt: float, w: Wire, n_sub: int, force_n_I: f
     for j in range(n_sub):
         xi = sma.xi_of(T0 + dT * (j + 0.5) / n_sub, b, w)
         k = sma.k_I(xi, w)
-        d_eq = w.delta - (w.g_I - force_n_I) / k  # (1) at rest: K (Delta - d) = M_L g - F
+        d_eq = w.delta - w.g_I / k  # (1) at rest: K (Delta - d) = M_L g
         y, v = spring_step(d - d_eq, v, k, w.c_I, h)
         d = d_eq + y
     return WireState(x1_end, d, v, b)
@@ -110,16 +112,58 @@ class Sample:
     ok: bool = True  # False: no valid sample this period (link fault, out of range)
 
 
+class LinkState(enum.IntEnum):
+    """States of a rig's link (the code is what the telemetry's ``link_state`` holds)."""
+
+    HANDSHAKE = 1  # port open, HELLO sent, waiting for HELLO_ACK
+    CONNECTED = 2  # telemetry flowing
+    FAULT = 3  # connected, but the last telemetry was late or out of range (or a bad device)
+    RECONNECTING = 4  # no port: opening it again after a back-off
+    CLOSED = 5  # closed by the host
+
+
+@dataclass(frozen=True)
+class LinkStatus:
+    """A rig link as the engine and the reports see it (a copy: safe to keep)."""
+
+    state: LinkState
+    reason: str  # a sentence: why the link is in this state
+    url: str
+    tel_seq: int  # seq of the telemetry the last sample() returned
+    cmd_seq: int  # seq of the last controller command sent
+    counters: Mapping[str, int] = field(default_factory=dict)  # frames, crc_errors, late, ...
+    events: tuple = ()  # the last state changes, {"wall", "state", "reason"}
+
+
 class PlantInterface(Protocol):
-    """What the engine drives: the simulation here, ``SerialRig`` over a serial port."""
+    """What the engine drives: :class:`SimulatedPlant` here, the serial rig over a port.
+
+    ``paced``: True when ``command`` waits for the device's next sample (a rig sets the rate
+    itself, so the loop must not sleep); False for the simulation, which the loop clocks.
+    ``truth()``: the simulated true state, None on real hardware. ``link()``: the rig link's
+    status, None in simulation. ``open(timeout_s)`` starts the plant (a rig's link) and says
+    whether it is ready within the timeout; ``close()`` leaves the actuator off (u = 0).
+    ``retune(p)``: new plant parameters (load, ambient, mismatch): a real wire ignores them.
+    """
 
     ts_s: float
+    paced: bool
+
+    def open(self, timeout_s: float = 0.0) -> bool: ...
 
     def sample(self) -> Sample: ...
 
     def command(self, u: float) -> None: ...
 
     def reset(self) -> None: ...
+
+    def retune(self, p: Params) -> None: ...
+
+    def truth(self) -> Truth | None: ...
+
+    def link(self) -> LinkStatus | None: ...
+
+    def close(self) -> None: ...
 
 
 class Encoder:
@@ -142,15 +186,36 @@ class Encoder:
 
 
 class SimulatedPlant:
-    """The embedded plant: the nominal wire plus mismatch, driven at ``ts_s`` by ``command``."""
+    """The embedded plant: the plant wire (``sma.plant_wire``) driven at ``ts_s``.
+
+    ``wire`` replaces the plant wire (``--plant nominal`` runs the nominal model itself); the
+    wire's own parameters (``p.nominal`` at construction, or ``wire``) stay with the plant when
+    ``retune`` brings new plant parameters, so the Nominal model panel edits only the model.
+    """
+
+    paced = False
 
     def __init__(self, p: Params, *, seed: int | None = None, wire: Wire | None = None):
         self.params = p
         self.ts_s = p.loop.ts_s
         self.seed = p.loop.seed if seed is None else seed
+        self._nominal = p.nominal  # the wire's own parameters
+        self._fixed_wire = wire
         self.wire = wire or sma.plant_wire(p.nominal, p.plant)
-        self.force_n: Callable[[float], float] | None = None  # injected disturbance, tests
         self.reset()
+
+    def open(self, timeout_s: float = 0.0) -> bool:
+        return True
+
+    def close(self) -> None:
+        self.hold(0.0)
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def reset(self) -> None:
         self.state = rest_state(self.wire)
@@ -158,10 +223,12 @@ class SimulatedPlant:
         self.u = 0.0
         self.encoder = Encoder(self.params, self.seed)
 
-    def retune(self, p: Params, wire: Wire | None = None) -> None:
-        """New plant parameters (load, ambient, mismatch) keeping the present state."""
+    def retune(self, p: Params) -> None:
+        """New plant parameters (load, ambient, mismatch, sensor) keeping the present state."""
+        if p.plant == self.params.plant:
+            return
         self.params = p
-        self.wire = wire or sma.plant_wire(p.nominal, p.plant)
+        self.wire = self._fixed_wire or sma.plant_wire(self._nominal, p.plant)
         rng = self.encoder.rng
         self.encoder = Encoder(p, 0)
         self.encoder.rng = rng  # the noise sequence goes on
@@ -169,11 +236,26 @@ class SimulatedPlant:
     def sample(self) -> Sample:
         return Sample(self.t_s, self.encoder.read(self.state.d), math.sqrt(self.u))
 
-    def command(self, u: float) -> None:
+    def hold(self, u: float) -> None:
+        """Apply u (A^2) from now on, without advancing time (the emulated device's set-point)."""
         self.u = u
-        f = 0.0 if self.force_n is None else self.force_n(self.t_s + 0.5 * self.ts_s) / self.wire.I
-        self.state = advance(self.state, u, self.ts_s, self.wire, self.params.plant.substeps, f)
-        self.t_s += self.ts_s
+
+    def integrate(self, dt: float, n_sub: int | None = None) -> None:
+        """Advance the wire by ``dt`` (s) under the u held."""
+        n = self.params.plant.substeps if n_sub is None else n_sub
+        self.state = advance(self.state, self.u, dt, self.wire, n)
+        self.t_s += dt
+
+    def command(self, u: float) -> None:
+        self.hold(u)
+        self.integrate(self.ts_s)
+
+    def truth(self) -> Truth:
+        s = self.state
+        return Truth(s.d, s.v, self.temperature_c, self.xi)
+
+    def link(self) -> None:
+        return None
 
     @property
     def temperature_c(self) -> float:

@@ -1,6 +1,6 @@
 """Reference trajectories: the sine of (22) and a square and a triangle with the same span.
 
-(22) as printed drops the time: ``x_ref = 4 sin(2 pi f t - pi/2) + 6`` mm (PAPER-NOTES).
+(22) as printed drops the time: ``x_ref = 4 sin(2 pi f t - pi/2) + 6`` mm (docs/paper.md).
 Each returns (r, r', r'', r''') in metres and seconds, so the controller can use the derivatives
 of (16) and the optional feed-forward.
 """

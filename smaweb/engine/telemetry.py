@@ -1,51 +1,102 @@
-"""Telemetry: a preallocated ring buffer of one row per control period.
+"""Telemetry: the one field table of a control period, and the ring buffer that holds the rows.
 
-The engine thread is the only writer (``append``); any thread may read (``snapshot``). The
-buffer is one ``(capacity, n_fields)`` float64 array allocated once, so appending never
-allocates and a snapshot is one fancy-indexed copy. Reads take no lock: ``append`` writes the
-row first and bumps the counter after, and ``snapshot`` drops the rows that the writer may have
-overwritten while the copy was being taken.
+Every signal the loop produces is one :class:`Field` of :data:`FIELDS`, with its unit, its CSV
+column and its meaning. The records are derived from it, so they cannot disagree on an order:
+
+- :data:`StepRecord` (``ClosedLoop.step``): the fields of :data:`STEP`;
+- :data:`Timing`, :data:`Truth`, :data:`Link` (``Engine``): the clock, the simulated truth and the
+  rig link of the same period;
+- a telemetry row is ``StepRecord + Timing + Truth + Link``, in :data:`FIELDS` order; the ring
+  buffer, the recorder's CSV columns and the run summaries address it by name
+  (:data:`INDEX`, ``snapshot()[name]``).
+
+The ring buffer is one ``(capacity, len(FIELDS))`` float64 array allocated once: appending never
+allocates, a snapshot is one fancy-indexed copy. The engine thread is the only writer; any thread
+may read. Reads take no lock: ``append`` writes the row first and bumps the counter after, and
+``snapshot`` drops the rows that the writer may have overwritten while the copy was being taken.
 """
 
 from __future__ import annotations
 
+import collections
 import math
+from typing import NamedTuple
 
 import numpy as np
 
-# One row per control period. Times in s, positions in m, u in A^2, temperatures in degC.
-FIELDS = (
-    "t",  # simulation (or rig) time of the sample, s
-    "sched",  # scheduled wall time of the step, s since the engine started
-    "late",  # lateness: start of the step minus its deadline, s
-    "compute",  # compute time of the step, s
-    "r",  # reference, m
-    "y",  # measured position, m
-    "u",  # applied u = i^2, A^2
-    "z1",  # active-model position, m
-    "f1",  # estimated model error, m/s
-    "f2",  # m/s^2
-    "f3",  # m/s^3
-    "d_model",  # reference-model position, m
-    "T_model",  # reference-model temperature, degC
-    "xi_model",
-    "d_true",  # true plant position (NaN on a rig), m
-    "T_true",  # true plant temperature (NaN on a rig), degC
-    "xi_true",  # true martensite fraction (NaN on a rig)
-    "compensated",  # 1 AM-SFC, 0 SFC
-    "saturated",  # 1 when u was clipped to 0 or u_max
-    "cutoff",
-    "fault",
-    "ok",
-    "stop",  # 1 while STOP is latched
-    "z2",  # active-model velocity, m/s
-    "z3",  # active-model acceleration, m/s^2
-    "v_meas",  # measured velocity (backward difference of y), m/s
-    "a_meas",  # measured acceleration (second backward difference of y), m/s^2
-    "i_meas",  # measured current, A
-    "v_true",  # true plant velocity (NaN on a rig), m/s
+
+class Field(NamedTuple):
+    name: str  # key of the row and of a snapshot
+    unit: str
+    column: str  # CSV column, its unit in the name
+    doc: str
+    kind: str = "float"  # "float"; "flag" (0/1); "count" (an integer); "controller", "link"
+
+
+def _f(name, unit, column, doc, kind="float") -> Field:
+    return Field(name, unit, column, doc, kind)
+
+
+# What ClosedLoop.step knows of one period.
+STEP = (
+    _f("t", "s", "loop_time_s", "loop time of the sample (device clock on a rig); 0 at a reset"),
+    _f("r", "m", "reference_m", "reference r"),
+    _f("y", "m", "position_m", "measured position y"),
+    _f("u", "A^2", "u_a2", "applied u = i^2"),
+    _f("i_meas", "A", "current_a", "measured current"),
+    _f("v_meas", "m/s", "velocity_m_s", "measured velocity, backward difference of y"),
+    _f("a_meas", "m/s^2", "acceleration_m_s2", "measured acceleration, 2nd backward difference"),
+    _f("z1", "m", "z1_m", "active-model position"),
+    _f("z2", "m/s", "z2_m_s", "active-model velocity"),
+    _f("z3", "m/s^2", "z3_m_s2", "active-model acceleration"),
+    _f("z1_prior", "m", "z1_prior_m", "active model's one-step prediction of y (model + error)"),
+    _f("f1", "m/s", "f1_m_s", "estimated model error f1"),
+    _f("f2", "m/s^2", "f2_m_s2", "estimated model error f2"),
+    _f("f3", "m/s^3", "f3_m_s3", "estimated model error f3"),
+    _f("d_model", "m", "model_position_m", "nominal-model position"),
+    _f("T_model", "degC", "model_temperature_c", "nominal-model temperature"),
+    _f("xi_model", "1", "model_xi", "nominal-model martensite fraction"),
+    _f("compensated", "", "controller", "AM-SFC (1) or SFC (0)", "controller"),
+    _f("saturated", "bool", "saturated", "u clipped to 0 or u_max", "flag"),
+    _f("cutoff", "bool", "cutoff", "model-temperature cut-off active (u = 0)", "flag"),
+    _f("fault", "bool", "fault", "controller fault (u = 0 until reset)", "flag"),
+    _f("stop", "bool", "stop", "STOP latched (u = 0)", "flag"),
+    _f("ok", "bool", "ok", "a valid sample arrived this period", "flag"),
 )
-INDEX = {name: i for i, name in enumerate(FIELDS)}
+# What the engine thread adds: its clock, the simulated plant's truth, the rig's link.
+TIMING = (
+    _f("wall", "s", "wall_s", "wall-clock time (Unix epoch) at which the step began"),
+    _f("sched", "s", "sched_s", "scheduled time of the step since the engine started"),
+    _f("late", "s", "late_s", "start of the step minus its deadline"),
+    _f("compute", "s", "compute_s", "duration of the step (on a rig: with the wait for data)"),
+)
+TRUTH = (
+    _f("d_true", "m", "true_position_m", "true plant position (nan on a rig)"),
+    _f("v_true", "m/s", "true_velocity_m_s", "true plant velocity (nan on a rig)"),
+    _f("T_true", "degC", "true_temperature_c", "true plant temperature (nan on a rig)"),
+    _f("xi_true", "1", "true_xi", "true martensite fraction (nan on a rig)"),
+)
+LINK = (
+    _f("link_state", "", "link_state", "rig link state (sim: no link)", "link"),
+    _f("tel_seq", "1", "tel_seq", "seq of the rig telemetry sampled (nan in simulation)", "count"),
+    _f("cmd_seq", "1", "cmd_seq", "seq of the last command sent to the rig (nan in sim)", "count"),
+)
+FIELDS = STEP + TIMING + TRUTH + LINK
+NAMES = tuple(f.name for f in FIELDS)
+INDEX = {name: i for i, name in enumerate(NAMES)}
+BY_NAME = {f.name: f for f in FIELDS}
+
+
+def _record(name: str, fields: tuple[Field, ...]) -> type:
+    return collections.namedtuple(name, [f.name for f in fields])
+
+
+StepRecord = _record("StepRecord", STEP)
+Timing = _record("Timing", TIMING)
+Truth = _record("Truth", TRUTH)
+Link = _record("Link", LINK)
+NO_TRUTH = Truth(*(math.nan for _ in TRUTH))
+NO_LINK = Link(*(math.nan for _ in LINK))
 
 MIN_SECONDS = 600.0  # the buffer holds at least ten minutes ...
 MIN_TS_S = 0.005  # ... at the default 5 ms sample time
@@ -56,10 +107,10 @@ def capacity_for(ts_s: float, seconds: float = MIN_SECONDS) -> int:
     return max(math.ceil(seconds / MIN_TS_S), math.ceil(seconds / ts_s)) + 1
 
 
-class Telemetry:
-    """Ring buffer of :data:`FIELDS`; ``capacity`` rows are preallocated."""
+class RingBuffer:
+    """The newest ``capacity`` rows of ``fields`` (default :data:`NAMES`), preallocated."""
 
-    def __init__(self, capacity: int, fields: tuple[str, ...] = FIELDS):
+    def __init__(self, capacity: int, fields: tuple[str, ...] = NAMES):
         if capacity < 2:
             raise ValueError(f"capacity = {capacity!r}: need at least 2 rows")
         self.fields = fields
@@ -104,10 +155,3 @@ class Telemetry:
             rows = rows[lost:]
             return {name: rows[:, j].copy() for j, name in enumerate(names)}
         return {name: np.empty(0) for name in names}
-
-    def latest(self) -> dict[str, float] | None:
-        """The newest row as floats, or None when empty."""
-        s = self.snapshot(1)
-        if s[self.fields[0]].size == 0:
-            return None
-        return {k: float(v[0]) for k, v in s.items()}

@@ -1,6 +1,6 @@
 """One thread for the panels' slow work (file I/O, parsing, sending files), off viser's pool.
 
-A viser callback only validates and queues (ARCHITECTURE.md): it hands a function to
+A viser callback only validates and queues (docs/design.md): it hands a function to
 :meth:`Worker.submit`, which runs it in order in this thread; an exception is logged and, if
 the callback gave its event, shown to that browser.
 """

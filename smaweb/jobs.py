@@ -1,13 +1,16 @@
-"""The paper's experiments for the dashboard: one niced worker process beside the live loop.
+"""Background work: the experiments' runs on a process pool, and one niced worker process for
+the dashboard.
 
-``ExperimentJob(kind, p, out_dir).start(on_progress, on_done, on_error)`` spawns one process
-(``spawn``: the server's threads are not forked) at the lowest priority (nice 19, SCHED_IDLE)
-and runs ``experiments.run`` with one worker, faster than real time; progress, then the result,
-the tables and the figure files come back through a queue that a watcher thread reads. The
-live 5 ms loop stays in the server process at normal priority: the job only takes idle CPU.
+:func:`run_experiments` runs the runs of ``engine.experiments`` on ``workers`` processes (the
+longest first, so both cores stay busy) and measures the wall time; ``smaweb experiment`` calls
+it. :class:`ExperimentJob` spawns one process (``spawn``: the server's threads are not forked) at
+the lowest priority (nice 19, SCHED_IDLE) that runs :func:`run_experiments` with one worker,
+faster than real time, and reports :class:`Progress`, then :class:`Done` or :class:`Failed`
+through a queue that a watcher thread reads. The live 5 ms loop stays in the server process at
+normal priority: the job only takes idle CPU.
 
-``kind`` is ``table1``, ``table2``, ``table3`` or ``sweep`` (the ``track`` experiment for every
-frequency by load of ``freqs_hz`` x ``loads_kg``).
+A job's ``kind`` is ``table1``, ``table2``, ``table3`` or ``sweep`` (the ``track`` experiment
+for every frequency by load of ``freqs_hz`` x ``loads_kg``).
 """
 
 from __future__ import annotations
@@ -17,13 +20,69 @@ import multiprocessing as mp
 import os
 import queue
 import threading
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
-from .params import Params, with_values
+from .engine import experiments
+from .engine.params import Params, with_values
 
 KINDS = ("table1", "table2", "table3", "sweep")
 NICE = 19  # the lowest priority: the job never takes the CPU from the engine thread
 POLL_S = 0.1
+
+
+def _run(run):
+    return run.run()
+
+
+def run_runs(runs, workers: int, progress=None) -> list[dict]:
+    """Results in the order of ``runs``; ``progress(done_s, total_s)``, if given, after each
+    run with the simulated seconds done so far and in all."""
+    total, done = sum(r.cost_s for r in runs), 0.0
+    if workers <= 1:
+        out = []
+        for r in runs:
+            out.append(r.run())
+            done += r.cost_s
+            if progress is not None:
+                progress(done, total)
+        return out
+    order = sorted(range(len(runs)), key=lambda i: -runs[i].cost_s)
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        futures = {ex.submit(_run, runs[i]): i for i in order}
+        for fut in as_completed(futures):
+            done += runs[futures[fut]].cost_s
+            if progress is not None:
+                progress(done, total)
+        by_index = {i: fut.result() for fut, i in futures.items()}
+        return [by_index[i] for i in range(len(runs))]
+
+
+def run_experiments(names, p: Params, workers: int = 2, progress=None) -> tuple[dict, dict]:
+    """Run the experiments ``names`` in one pool: (result for the JSON, traces)."""
+    runs = {name: experiments.conditions(name, p) for name in names}
+    t0 = time.perf_counter()
+    out = run_runs([r for name in names for r in runs[name]], workers, progress)
+    return experiments.assemble(names, runs, out, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class Progress:
+    fraction: float  # 0 .. 1 of the simulated seconds
+
+
+@dataclass(frozen=True)
+class Done:
+    result: dict
+    table: str
+    paths: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Failed:
+    message: str
 
 
 def parse_list(text: str, what: str) -> tuple[float, ...]:
@@ -42,14 +101,12 @@ def parse_list(text: str, what: str) -> tuple[float, ...]:
 
 
 def _sweep(p: Params, freqs, loads, progress) -> tuple[dict, dict]:
-    from . import experiments
-
     conds = [with_values(p, {"reference.frequency_hz": f, "plant.load_kg": m})
              for f in freqs for m in loads]  # fmt: skip
     rows, traces, sim, wall = [], [], 0.0, 0.0
     n = len(conds)
     for k, c in enumerate(conds):
-        res, tr = experiments.run(["track"], c, 1, lambda d, t, k=k: progress(k * t + d, n * t))
+        res, tr = run_experiments(["track"], c, 1, lambda d, t, k=k: progress(k * t + d, n * t))
         rows += res["track"]["rows"]
         traces += tr["track"]
         sim += res["track"]["simulated_s"]
@@ -70,21 +127,21 @@ def lower_priority(pid: int = 0) -> None:
 def _child(kind: str, p: Params, grid, out_dir: str, q) -> None:
     try:
         lower_priority()
-        from . import experiments, figures
+        from . import figures
 
         def progress(done: float, total: float) -> None:
-            q.put(("progress", done / total if total > 0 else 1.0))
+            q.put(Progress(done / total if total > 0 else 1.0))
 
         if kind == "sweep":
             result, traces = _sweep(p, grid[0], grid[1], progress)
         else:
-            result, traces = experiments.run([kind], p, 1, progress)
+            result, traces = run_experiments([kind], p, 1, progress)
         name = next(iter(result))
         table = experiments.format_table(name, result[name]["rows"], p)
         paths = figures.write_all(Path(out_dir), result, traces)
-        q.put(("done", result, table, [str(x) for x in paths]))
+        q.put(Done(result, table, tuple(str(x) for x in paths)))
     except Exception as e:  # noqa: BLE001 - reported to the dashboard, never lost
-        q.put(("error", f"{type(e).__name__}: {e}"))
+        q.put(Failed(f"{type(e).__name__}: {e}"))
 
 
 class ExperimentJob:
@@ -124,16 +181,15 @@ class ExperimentJob:
                              f"the experiment process ended (exit code {code})")  # fmt: skip
                     return
                 continue
-            if msg[0] == "progress":
-                on_progress(msg[1])
-            elif msg[0] == "done":
-                self.proc.join(5.0)
-                on_done(msg[1], msg[2], [Path(x) for x in msg[3]])
-                return
+            if isinstance(msg, Progress):
+                on_progress(msg.fraction)
+                continue
+            self.proc.join(5.0)
+            if isinstance(msg, Done):
+                on_done(msg.result, msg.table, [Path(x) for x in msg.paths])
             else:
-                self.proc.join(5.0)
-                on_error(msg[1])
-                return
+                on_error(msg.message)
+            return
 
 
 def result_json(result: dict) -> bytes:

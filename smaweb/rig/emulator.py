@@ -1,4 +1,4 @@
-"""``smaweb rig-emulator``: the simulated plant behind the rig protocol, in real time.
+"""The rig emulator (``smaweb rig-emulator``): the simulated plant behind the rig protocol.
 
 One thread, one ``select`` loop: bytes from the host are parsed as they come and a COMMAND takes
 effect on receipt (the period is integrated in two pieces around it); at every period start the
@@ -28,9 +28,9 @@ import time
 import tty
 from dataclasses import dataclass
 
+from ..engine.params import Params
+from ..engine.plant import SimulatedPlant
 from . import protocol as pr
-from .params import Params
-from .plant import SimulatedPlant, advance
 
 WATCHDOG_S = 0.050  # docs/rig-protocol.md, device rule 1
 FAULT_KINDS = {"drop": 0.0, "stall": 0.0, "garbage": 16, "truncate": 0.0, "crc": 1.0,
@@ -65,6 +65,7 @@ class Device:
     def __init__(self, p: Params, limit_a: float):
         self.plant = SimulatedPlant(p)
         self.ts = p.loop.ts_s
+        self.substeps = p.plant.substeps
         self.period_us = round(self.ts * 1e6)
         self.bits = p.plant.encoder_bits
         self.step_m = 2 * math.pi * p.plant.pulley_radius_m / 2**self.bits
@@ -86,16 +87,13 @@ class Device:
     def set_current(self, ua: int) -> None:
         self.overcurrent = ua > self.limit_ua
         self.applied_ua = min(ua, self.limit_ua)  # device rule 2: the device's own clamp
-        self.plant.u = (self.applied_ua * 1e-6) ** 2
+        self.plant.hold((self.applied_ua * 1e-6) ** 2)
 
     def _integrate_to(self, offset_s: float) -> None:
         dt = min(offset_s, self.ts) - self.done_s
         if dt <= 0.0:
             return
-        pl = self.plant
-        n = max(1, math.ceil(pl.params.plant.substeps * dt / self.ts))
-        pl.state = advance(pl.state, pl.u, dt, pl.wire, n)
-        pl.t_s += dt
+        self.plant.integrate(dt, max(1, math.ceil(self.substeps * dt / self.ts)))
         self.done_s += dt
 
     def clock_s(self, now: float) -> float:
@@ -349,15 +347,12 @@ class Emulator:
                     next_tick = now + ts
 
 
-def main(args, params: Params) -> int:
-    try:
-        faults = [Fault.parse(f) for f in getattr(args, "fault", None) or []]
-    except ValueError as e:
-        print(f"smaweb: {e}", file=sys.stderr)
-        return 2
-    dev = Device(params, getattr(args, "limit_a", None) or 0.45)
-    link = TcpLink(args.tcp) if args.tcp is not None else PtyLink(getattr(args, "link", None))
-    emu = Emulator(dev, link, faults, getattr(args, "log", None), params.loop.seed)
+def run(params: Params, *, tcp: int | None, link_path: str | None, log_path: str | None,
+        faults: list[Fault], limit_a: float) -> int:  # fmt: skip
+    """Serve the emulated device until SIGTERM or SIGINT; prints its URL first."""
+    dev = Device(params, limit_a)
+    link = TcpLink(tcp) if tcp is not None else PtyLink(link_path)
+    emu = Emulator(dev, link, faults, log_path, params.loop.seed)
 
     def on_signal(signum, frame):
         emu.stop = True

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import serial
 import serial.rfc2217
 
+from ..engine.params import Params
+from ..engine.plant import LinkState, LinkStatus, Sample
 from . import protocol as pr
-from .params import Params
-from .plant import Sample
 
 BACKOFF_S = (0.05, 1.0)  # first and longest wait between reconnection attempts
 SILENCE_S = 0.5  # no telemetry for this long on an open port: reconnect (and re-handshake)
@@ -128,9 +128,36 @@ class SerialRig:
         self._pings: dict[int, float] = {}
         self._connected_once = False
         self._thread = threading.Thread(target=self._run, name="smaweb-rig", daemon=True)
-        self._thread.start()
 
     # ----- the PlantInterface, called by the engine thread
+    def open(self, timeout_s: float = 0.0) -> bool:
+        """Start the link (its reader thread); True if connected within ``timeout_s``."""
+        if not self._thread.is_alive() and not self._closing:
+            self._thread.start()
+        if timeout_s > 0:
+            return self.wait_state("connected", timeout_s)
+        return self.state == "connected"
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def truth(self) -> None:
+        return None
+
+    def retune(self, p: Params) -> None:
+        """A real wire cannot be retuned."""
+
+    def link(self) -> LinkStatus:
+        with self._cv:
+            st = self.stats()
+            counters = {k: v for k, v in st.items() if k not in ("state", "reason", "url")}
+            return LinkStatus(LinkState[self.state.upper()], self.reason, self.url,
+                              self.tel_seq, self.cmd_seq, counters, tuple(self.events))  # fmt: skip
+
     def sample(self) -> Sample:
         """The latest telemetry as a Sample (device time); ok=False if none new or rejected."""
         with self._cv:
@@ -164,7 +191,8 @@ class SerialRig:
         self._send(0.0)
         self._closing = True
         self._halt.set()
-        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
         self._set_state("closed", "closed by the host")
 
     # ----- accessors for the dashboard

@@ -1,0 +1,98 @@
+"""``smaweb excite --out rec.csv [--rig URL] [--plant nominal]``: play Fig. 4's input and record.
+
+The input (``engine.excitation``) is played open loop, one CSV row per sample, the columns named
+as in every recording (``recording/format.py``) plus ``band_hz`` and ``phase``; on the simulation
+also the true state. A rig paces itself (its ``command`` waits for the next telemetry); the
+simulation runs as fast as it can. A JSON sidecar beside the CSV holds every parameter.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..engine import sma
+from ..engine.excitation import check, peak_model_temperature, segments, signal
+from ..engine.params import Params, to_dict
+from ..plants import make_plant
+from ..recording.format import sidecar_path, software_version
+
+COLUMNS = ("time_s", "u_a2", "position_m", "current_a", "band_hz", "phase", "ok")
+TRUE_COLUMNS = ("true_position_m", "true_temperature_c", "true_xi")
+CONNECT_S = 5.0  # how long a rig may take to answer the handshake
+
+
+def play(plant, p: Params, out) -> int:
+    """Play the input open loop, writing one CSV row per sample to ``out``; returns the rows.
+
+    Each row holds the sample read at t_k and the u commanded for [t_k, t_k + ts).
+    """
+    t, i, band, phase = signal(p.excite, p.loop.ts_s)
+    simulated = plant.truth() is not None
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(COLUMNS + (TRUE_COLUMNS if simulated else ()))
+    for k in range(t.size):
+        s = plant.sample()
+        u = float(i[k] * i[k])
+        row = [f"{t[k]:.6f}", f"{u:.9g}", f"{s.position_m:.10g}", f"{s.current_a:.9g}",
+               f"{band[k]:.9g}", int(phase[k]), int(s.ok)]  # fmt: skip
+        if simulated:
+            tr = plant.truth()
+            row += [f"{tr.d_true:.10g}", f"{tr.T_true:.7g}", f"{tr.xi_true:.7g}"]
+        w.writerow(row)
+        plant.command(u)
+    plant.command(0.0)  # leave the wire unpowered
+    return t.size
+
+
+def write_sidecar(path: Path, p: Params, *, source: str, start: str, rows: int, wall_s: float,
+                  columns) -> None:  # fmt: skip
+    meta = {
+        "kind": "smaweb excite (Fig. 4 identification input)",
+        "version": software_version(),
+        "start_time": start,
+        "source": source,
+        "seed": p.loop.seed,
+        "ts_s": p.loop.ts_s,
+        "samples": rows,
+        "duration_s": rows * p.loop.ts_s,
+        "wall_s": wall_s,
+        "columns": list(columns),
+        "bands": [s._asdict() for s in segments(p.excite)],
+        "params": to_dict(p),
+    }
+    path.write_text(json.dumps(meta, indent=2) + "\n")
+
+
+def main(args, p: Params) -> int:
+    check(p)
+    T_peak = peak_model_temperature(p)
+    if T_peak > p.controller.cutoff_c:
+        cut = p.controller.cutoff_c
+        print(f"smaweb excite: warning: the nominal model reaches {T_peak:.0f} degC at the "
+              f"highest current (cut-off {cut:g} degC)", file=sys.stderr)  # fmt: skip
+    wire = sma.nominal_wire(p.nominal) if args.rig == "sim" and args.plant == "nominal" else None
+    plant = make_plant(args.rig, p, wire)
+    source = f"sim ({args.plant} plant)" if args.rig == "sim" else f"rig {args.rig}"
+    start = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+    wall = time.perf_counter()
+    try:
+        if not plant.open(CONNECT_S):
+            print(f"smaweb excite: {args.rig}: not connected within {CONNECT_S:g} s",
+                  file=sys.stderr)  # fmt: skip
+        with open(args.out, "w", newline="") as f:
+            rows = play(plant, p, f)
+        columns = COLUMNS + (TRUE_COLUMNS if plant.truth() is not None else ())
+    finally:
+        plant.close()  # u = 0
+    wall = time.perf_counter() - wall
+    write_sidecar(sidecar_path(args.out), p, source=source, start=start, rows=rows, wall_s=wall,
+                  columns=columns)  # fmt: skip
+    sim_s = rows * p.loop.ts_s
+    print(f"smaweb excite: {rows} samples, {sim_s:.0f} s of input in {wall:.1f} s "
+          f"({sim_s / wall:.0f}x real time) -> {args.out}, {sidecar_path(args.out)}")  # fmt: skip
+    return 0

@@ -1,0 +1,33 @@
+"""``smaweb experiment table1|table2|table3|track|all``: the paper's tables on the simulation."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from .. import jobs
+from ..engine import experiments
+from ..engine.params import Params
+
+
+def main(args, p: Params) -> int:
+    names = ["table1", "table2", "table3"] if args.name == "all" else [args.name]
+    t0 = time.perf_counter()
+    result, traces = jobs.run_experiments(names, p, args.workers)
+    wall = time.perf_counter() - t0
+    for name in names:
+        print(experiments.format_table(name, result[name]["rows"], p) + "\n")
+    sim = sum(r["simulated_s"] for r in result.values())
+    print(
+        f"simulated {sim:.0f} s in {wall:.2f} s wall ({args.workers} workers): "
+        f"{sim / wall:.0f}x real time"
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    if args.plot:
+        from .. import figures
+
+        for path in figures.write_all(Path(args.plot), result, traces):
+            print(f"wrote {path}")
+    return 0

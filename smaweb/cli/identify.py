@@ -1,0 +1,32 @@
+"""``smaweb identify RECORDING.csv [--json PATH] [--toml PATH]``: fit the nominal model by (18)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..engine import identify
+from ..engine.params import Params
+from ..recording.format import RecordingError, read_excitation
+
+
+def main(args, p: Params) -> int:
+    wall = time.perf_counter()
+    try:
+        rec = read_excitation(args.recording)
+        print(f"smaweb identify {args.recording}: {rec.n} samples at {1e3 * rec.ts:g} ms, "
+              f"{rec.n * rec.ts:.0f} s; start: the nominal model of the parameters")  # fmt: skip
+        res = identify.identify(rec, p, log=lambda line: print(line, flush=True))
+    except (RecordingError, identify.IdentificationError) as e:
+        print(f"smaweb identify: {e}", file=sys.stderr)
+        return 2
+    wall = time.perf_counter() - wall
+    print("\n".join(identify.report_lines(res)) + f"; {wall:.1f} s")
+    if args.json:
+        out = identify.to_json(res, args.recording) | {"wall_s": wall}
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    if args.toml:
+        Path(args.toml).write_text(identify.to_toml(res, args.recording))
+    return 0

@@ -1,0 +1,211 @@
+"""``smaweb run --rig URL|sim --duration S [--json PATH] [--record PATH]``: a headless closed loop.
+
+The loop is the real-time ``Engine`` (``ClosedLoop.step`` once per period). A rig paces it (its
+``command`` waits for the next telemetry); the embedded simulation runs to the engine's absolute
+deadlines. SIGINT and SIGTERM end the loop at the next period; the engine's stop and the plant's
+close command u = 0.
+
+The result has the row fields of ``smaweb experiment track`` for the controller that ran (the
+other's are null), the first reference period discarded as warm-up, plus the link statistics
+and every fault episode with the time it took to reach the safe state u = 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from ..engine import metrics
+from ..engine.loop import Engine
+from ..engine.params import Params
+from ..engine.plant import LinkState
+from ..engine.reference import period_s
+from ..engine.telemetry import INDEX, RingBuffer
+from ..plants import make_plant
+from ..recording.recorder import Recorder
+
+ENGINE_KEYS = ("steps", "overruns", "skipped", "late_p50_s", "late_p99_s", "compute_p99_s",
+               "error")  # fmt: skip
+CONNECT_S = 5.0  # how long to wait for the rig's first handshake before running in safe state
+KEPT = ("t", "r", "y", "u", "ok", "saturated", "compensated", "wall", "link_state")
+
+
+class Stop:
+    """Set by SIGINT/SIGTERM; the loop ends at the next period."""
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on)
+
+    def _on(self, signum, frame) -> None:
+        self.signal = signal.Signals(signum).name
+
+
+def run_engine(p: Params, plant, n_steps: int, stop: Stop, rec=None):
+    """n_steps periods through the real-time Engine: the :data:`KEPT` columns of every step
+    (a dict of arrays) and the engine's counters. Every step taken goes to ``rec`` too."""
+    eng = Engine(p, plant)
+    kept = RingBuffer(max(n_steps, 2), KEPT)
+    ix = [INDEX[f] for f in KEPT]
+    done = threading.Event()
+
+    def listen(row: tuple) -> None:  # in the engine thread, right after each step
+        if rec is not None:
+            rec.put(row)  # queued (recording/recorder.py)
+        kept.append([row[i] for i in ix])
+        if kept.count >= n_steps:
+            eng.halt()  # no step n + 1: every command sent is in the rows and the record
+            done.set()
+
+    eng.add_listener(listen)
+    eng.start()
+    try:
+        while not done.wait(0.05) and not stop.signal and eng.error is None:
+            pass
+    finally:
+        eng.stop()  # ends the thread and commands u = 0
+    status = eng.status()
+    return kept.snapshot(), {k: status[k] for k in ENGINE_KEYS}
+
+
+def safe_episodes(c: dict[str, np.ndarray]) -> list[dict]:
+    """Each run of periods without a valid sample: how soon u = 0 was commanded after the last
+    valid one (in periods and in ms of wall time), and whether the link came back."""
+    ok, u, wall, state = c["ok"] > 0.5, c["u"], c["wall"], c["link_state"]
+    out, i, n = [], 1, ok.size
+    while i < n:
+        if ok[i] or not ok[i - 1]:
+            i += 1
+            continue
+        start = i
+        j = i
+        while j < n and u[j] != 0.0:
+            j += 1
+        while i < n and not ok[i]:
+            i += 1
+        safe = j if j < n else None
+        out.append({
+            "first_bad_wall": float(wall[start]),
+            "last_ok_wall": float(wall[start - 1]),
+            "safe_wall": float(wall[safe]) if safe is not None else None,
+            "periods_to_safe": (safe - start + 1) if safe is not None else None,
+            "bad_periods": i - start,
+            "recovered": i < n,
+            "state": _state_name(state[start]),
+        })  # fmt: skip
+    return out
+
+
+def _state_name(code: float) -> str:
+    return LinkState(int(code)).name.lower() if math.isfinite(code) else "sim"
+
+
+def summarise(c: dict[str, np.ndarray], p: Params) -> dict:
+    """The ``experiment track`` row for the controller that ran, after one warm-up period."""
+    t_from = period_s(p.reference) - 0.5 * p.loop.ts_s
+    m = metrics.track_mask(c["t"], c["ok"], c["compensated"], t_from=t_from)
+    am = bool(c["compensated"][m][-1] > 0.5) if m.any() else p.controller.compensation
+    err = sat = None
+    if m.any():
+        err = metrics.err_track_mm(c["t"], c["y"], c["r"], c["ok"], c["compensated"],
+                                   t_from=t_from)  # (21)  # fmt: skip
+        sat = metrics.saturation_pct(c["saturated"][m] > 0.5)
+    return {
+        "frequency_hz": p.reference.frequency_hz,
+        "load_kg": p.plant.load_kg,
+        "err_sfc_mm": None if am else err,
+        "err_amsfc_mm": err if am else None,
+        "reduction_pct": None,  # needs both controllers: smaweb experiment track
+        "saturation_sfc_pct": None if am else sat,
+        "saturation_amsfc_pct": sat if am else None,
+        "samples": int(m.sum()),
+    }
+
+
+def _clean(x):
+    """JSON without NaN: a NaN or inf becomes null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def report(c, p: Params, url: str, wall_s: float, stop: Stop, engine: dict, link) -> dict:
+    n = c["t"].size
+    run = {
+        "rig": url,
+        "simulated_s": float(c["t"][-1] - c["t"][0] + p.loop.ts_s) if n else 0.0,
+        "wall_s": wall_s,
+        "rows": [summarise(c, p)],
+        "periods": n,
+        "stopped_by": stop.signal,
+        "safe_state": safe_episodes(c),
+        "engine": engine,
+    }
+    if link is not None:  # as the run ended, before the port was closed
+        run["link"] = {"state": link.state.name.lower(), "reason": link.reason,
+                       "url": link.url} | dict(link.counters)  # fmt: skip
+        run["events"] = list(link.events)
+    return {"run": _clean(run)}
+
+
+def say(run: dict) -> None:
+    """On stderr: each long fault episode (a lost link, 10 periods or more), then a summary."""
+    eps = run["safe_state"]
+    for e in eps:
+        if e["state"] in ("connected", "fault") and e["bad_periods"] < 10:
+            continue
+        when = "never" if e["safe_wall"] is None else (
+            f"after {e['periods_to_safe']} period(s), "
+            f"{1e3 * (e['safe_wall'] - e['last_ok_wall']):.1f} ms after the last valid sample"
+        )  # fmt: skip
+        back = "recovered" if e["recovered"] else "not recovered"
+        print(f"smaweb run: link {e['state']}: safe state u = 0 {when}; {e['bad_periods']} "
+              f"period(s) without a valid sample, {back}", file=sys.stderr)  # fmt: skip
+    if eps:
+        worst = max((e["periods_to_safe"] or 0) for e in eps)
+        bad = sum(e["bad_periods"] for e in eps)
+        print(f"smaweb run: {len(eps)} fault episode(s), {bad} period(s) without a valid sample, "
+              f"u = 0 within {worst} period(s) each", file=sys.stderr)  # fmt: skip
+
+
+def main(args, params: Params) -> int:
+    stop = Stop()
+    stop.install()
+    plant = make_plant(args.rig, params)
+    n = max(1, round(args.duration / params.loop.ts_s))
+    t0 = time.monotonic()
+    link = None
+    rec = None
+    try:
+        if not plant.open(CONNECT_S):
+            print(f"smaweb run: rig {args.rig} not connected ({plant.link().reason}); running "
+                  "in the safe state until it is", file=sys.stderr)  # fmt: skip
+        if args.record:  # written as the run goes, flushed every 0.25 s
+            rec = Recorder(args.record, params, source=args.rig)
+        cols, engine = run_engine(params, plant, n, stop, rec)
+        link = plant.link()
+    finally:
+        plant.close()  # u = 0 to the rig, then the port closed
+        if rec is not None:
+            rec.close()
+    out = report(cols, params, args.rig, time.monotonic() - t0, stop, engine, link)
+    say(out["run"])
+    text = json.dumps(out, indent=1)
+    print(text, flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0

@@ -1,0 +1,18 @@
+"""The one plant factory: the embedded simulation or a rig on a serial URL."""
+
+from __future__ import annotations
+
+from .engine.params import Params
+from .engine.plant import PlantInterface, SimulatedPlant
+from .engine.sma import Wire
+
+
+def make_plant(url: str, p: Params, wire: Wire | None = None) -> PlantInterface:
+    """The simulated plant for ``"sim"`` (``wire``: its wire, by default the plant wire of
+    ``p``), else the serial rig at ``url``; pyserial is imported only when a rig is asked for.
+    The plant is not opened yet: call ``open(timeout_s)`` (or use it as a context manager)."""
+    if url == "sim":
+        return SimulatedPlant(p, wire=wire)
+    from .rig.serial_rig import SerialRig
+
+    return SerialRig(url, p)

@@ -1,0 +1,124 @@
+"""The recording file format: CSV columns with units in their names, a JSON sidecar beside it.
+
+A recording of the loop (``Recorder``) has ``time_s`` (continuous over the recording) and then
+one column per telemetry field (``smaweb.engine.telemetry.FIELDS``: its ``column`` name). An
+excitation recording (``smaweb excite``) uses the same names for the same quantities plus
+``band_hz`` and ``phase``. Flags are 0/1, the controller and the link state are words. Reading is
+strict: a malformed or truncated file raises :class:`RecordingError` naming the file and line.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..engine.excitation import ExcitationRecord
+from ..engine.plant import LinkState
+from ..engine.telemetry import FIELDS, Field
+
+CONTROLLERS = {0: "SFC", 1: "AM-SFC"}  # the telemetry's "compensated" code -> CSV word
+COLUMNS = ("time_s",) + tuple(f.column for f in FIELDS)
+UNITS = {"time_s": "s"} | {f.column: f.unit for f in FIELDS}
+MEANINGS = {"time_s": "time since the recording started, continuous"} | {
+    f.column: f.doc for f in FIELDS
+}
+DECODE = {"controller": {v: k for k, v in CONTROLLERS.items()}}  # words back to codes
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be read (or written); the message names the file and the line."""
+
+
+def software_version() -> str:
+    try:
+        return importlib.metadata.version("smaweb")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def sidecar_path(out: str | Path) -> Path:
+    return Path(out).with_suffix(".json")
+
+
+def cell(f: Field, v: float) -> str:
+    """One telemetry value as the CSV holds it: floats as their shortest exact repr."""
+    if f.kind == "flag":
+        return "1" if v > 0.5 else "0"
+    if f.kind == "controller":
+        return CONTROLLERS[int(v > 0.5)]
+    if f.kind == "link":
+        return "sim" if not math.isfinite(v) else LinkState(int(v)).name.lower()
+    if f.kind == "count" and math.isfinite(v):
+        return str(int(v))
+    return repr(float(v))
+
+
+def _number(text: str, path, line: int, col: str) -> float:
+    words = DECODE.get(col)
+    if words is not None and text in words:
+        return float(words[text])
+    try:
+        return float(text)
+    except ValueError:
+        raise RecordingError(f"{path}, line {line}: {col} = {text!r} is not a number") from None
+
+
+def read_columns(f, name, need, optional=()) -> dict[str, np.ndarray]:
+    """Columns ``need`` (all required) and those of ``optional`` present, as float arrays, from
+    the CSV text stream ``f`` (``name`` for messages). RecordingError names the bad line."""
+    reader = csv.reader(f)
+    header = next(reader, None)
+    if not header:
+        raise RecordingError(f"{name}, line 1: empty file, expected a CSV header")
+    cols = {c.strip(): j for j, c in enumerate(header)}
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise RecordingError(f"{name}, line 1: header lacks {', '.join(missing)}")
+    wanted = list(need) + [c for c in optional if c in cols]
+    data = {c: [] for c in wanted}
+    for row in reader:
+        line = reader.line_num
+        if len(row) != len(header):
+            raise RecordingError(
+                f"{name}, line {line}: {len(row)} fields, the header has {len(header)}"
+                " (truncated or malformed)"
+            )
+        for c in wanted:
+            data[c].append(_number(row[cols[c]], name, line, c))
+    return {c: np.asarray(v, dtype=float) for c, v in data.items()}
+
+
+def open_text(path):
+    """The file opened for reading; RecordingError if it cannot be."""
+    try:
+        return open(path, newline="")
+    except OSError as e:
+        raise RecordingError(f"{path}: cannot open ({e.strerror})") from None
+
+
+def read_excitation(path: str | Path) -> ExcitationRecord:
+    """Read an excite CSV (or any recording with time_s, u_a2 and position_m).
+
+    A malformed or truncated file raises RecordingError naming the line.
+    """
+    with open_text(path) as f:
+        a = read_columns(f, path, ["time_s", "u_a2", "position_m"], ("band_hz", "phase", "ok"))
+    t = a["time_s"]
+    if t.size < 10:
+        raise RecordingError(f"{path}: only {t.size} samples")
+    dt_ = np.diff(t)
+    ts = float(np.median(dt_))
+    bad = np.flatnonzero(np.abs(dt_ - ts) > 0.5 * ts)
+    if ts <= 0 or bad.size:
+        k = int(bad[0]) + 3 if bad.size else 2  # file line of the sample after the gap
+        raise RecordingError(f"{path}, line {k}: time_s is not evenly spaced (step {ts:g} s)")
+    pos = a["position_m"].copy()
+    if "ok" in a:
+        pos[a["ok"] == 0] = np.nan
+    band = a.get("band_hz")
+    phase = a["phase"].astype(int) if "phase" in a else None
+    return ExcitationRecord(t=t, u=a["u_a2"], position=pos, band_hz=band, phase=phase, ts=ts)

@@ -1,0 +1,58 @@
+"""Reading a recording back for the Replay tab: from a path or from an upload's bytes."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..engine import metrics
+from .format import RecordingError, open_text, read_columns
+
+NEED = ("time_s", "reference_m", "position_m")
+OPTIONAL = ("u_a2", "model_temperature_c", "true_temperature_c", "f3_m_s3", "ok", "controller")
+
+
+@dataclass(frozen=True)
+class Replay:
+    name: str
+    columns: dict[str, np.ndarray]  # NEED and the OPTIONAL present, SI units
+
+    @property
+    def n(self) -> int:
+        return self.columns["time_s"].size
+
+    def err_track_mm(self, t_from: float = 0.0) -> float:
+        """Err_track (21) by ``metrics.err_track_mm``'s rule, from ``time_s >= t_from``, in mm."""
+        c = self.columns
+        return metrics.err_track_mm(c["time_s"], c["position_m"], c["reference_m"], c.get("ok"),
+                                    c.get("controller"), t_from=t_from)  # fmt: skip
+
+
+def read(source, name: str | None = None) -> Replay:
+    """A recording from a path, or from ``bytes`` (an upload) named ``name``.
+
+    A malformed or truncated file raises RecordingError naming the line.
+    """
+    if isinstance(source, bytes):
+        try:
+            text = source.decode("utf-8")
+        except UnicodeDecodeError as e:
+            line = source[: e.start].count(b"\n") + 1
+            raise RecordingError(f"{name}, line {line}: not UTF-8 text") from None
+        return _parse(io.StringIO(text, newline=None), name or "upload")
+    with open_text(source) as f:
+        return _parse(f, name or str(source))
+
+
+def _parse(f, name: str) -> Replay:
+    cols = read_columns(f, name, NEED, OPTIONAL)
+    t = cols["time_s"]
+    if t.size < 2:
+        raise RecordingError(f"{name}, line {t.size + 2}: fewer than 2 samples")
+    back = np.flatnonzero(~(np.diff(t) > 0))
+    if back.size:
+        line = int(back[0]) + 3  # header is line 1, sample k is line k + 2
+        raise RecordingError(f"{name}, line {line}: time_s does not increase ({t[back[0] + 1]!r})")
+    return Replay(name, cols)
