@@ -132,7 +132,13 @@ class Dashboard:
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.control = Control(engine)
         c = self.control
-        self.ctx = Context(self.server, get=c.get, set=c.set, command=c.command)
+        self.ctx = Context(
+            self.server,
+            get=c.get,
+            set=c.set,
+            command=c.command,
+            choices=lambda key: tuple(params_mod.spec(key)["choices"]),
+        )
         self._build()
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None

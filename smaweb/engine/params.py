@@ -199,6 +199,14 @@ def _section_fields(section: str) -> dict[str, dataclasses.Field]:
     return {f.name: f for f in dataclasses.fields(cls)}
 
 
+def spec(name: str) -> dict[str, Any]:
+    """The metadata of parameter ``section.key``: unit, lo, hi, lo_open, choices, doc."""
+    section, _, k = name.partition(".")
+    if section not in SECTIONS or k not in _section_fields(section):
+        raise ParamError(f"{name}: no such parameter")
+    return dict(_section_fields(section)[k].metadata)
+
+
 def describe_range(f: dataclasses.Field) -> str:
     m = f.metadata
     if m["choices"]:

@@ -35,13 +35,16 @@ class Context:
 
     ``get(key)`` the value in force; ``set(values)`` validates ``{"section.key": value}`` and
     queues it, returning None or the refusal message; ``command(kind, value)`` queues an engine
-    command (pause, estop, ...); ``view`` holds display settings shared by every browser.
+    command (pause, estop, ...); ``choices(key)`` the values a parameter allows (a dropdown's
+    options come from there, never from a copy in the panel); ``view`` holds display settings
+    shared by every browser.
     """
 
     server: viser.ViserServer
     get: Callable[[str], Any]
     set: Callable[[dict[str, Any]], str | None]
     command: Callable[..., None]
+    choices: Callable[[str], tuple]
     view: dict[str, Any] = field(default_factory=dict)
     bindings: list[Binding] = field(default_factory=list)
 
