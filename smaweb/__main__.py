@@ -62,6 +62,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="PATH", help="record every sample to a CSV file")
     p.add_argument("--replay", action="append", default=[], metavar="PATH",
                    help="show a recording in the Replay tab (up to two)")  # fmt: skip
+    p.add_argument("--no-token", action="store_true",
+                   help="serve without the access token (loopback hosts only; any local user "
+                   "and any page of this machine's own origin can then connect)")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.serve"))
 

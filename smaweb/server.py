@@ -18,9 +18,8 @@ import time
 from typing import Any
 
 import numpy as np
-import viser
 
-from . import jobs
+from . import gate, jobs
 from .engine import metrics
 from .engine import params as params_mod
 from .engine.loop import Command, Engine
@@ -66,26 +65,27 @@ class Control:
         section, _, name = key.partition(".")
         return getattr(getattr(self.engine.params, section), name)
 
-    def set(self, values: dict[str, Any]) -> str | None:
+    def set(self, values: dict[str, Any], client=None) -> str | None:
         try:
             params_mod.with_values(self.engine.params, values)
         except params_mod.ParamError as e:
             return str(e)
-        self._pending.append(self.engine.submit(Command("set", values)))
+        self._pending.append((self.engine.submit(Command("set", values)), client))
         return None
 
-    def command(self, kind: str, value: Any = None) -> None:
-        self._pending.append(self.engine.submit(Command(kind, value)))
+    def command(self, kind: str, value: Any = None, client=None) -> None:
+        self._pending.append((self.engine.submit(Command(kind, value)), client))
 
-    def refusals(self) -> list[str]:
-        """The messages of the commands the engine refused since the last call (publisher)."""
+    def refusals(self) -> list[tuple[str, Any]]:
+        """(message, client that asked or None) of each command the engine refused since the
+        last call (the publisher's)."""
         out, keep = [], collections.deque()
         while self._pending:
-            fut = self._pending.popleft()
+            fut, client = self._pending.popleft()
             if not fut.done():
-                keep.append(fut)
+                keep.append((fut, client))
             elif fut.exception() is not None:
-                out.append(str(fut.exception()))
+                out.append((str(fut.exception()), client))
         self._pending.extend(keep)
         return out
 
@@ -123,23 +123,25 @@ class Dashboard:
     """The viser server, its panels and the publisher thread for one engine."""
 
     def __init__(self, engine: Engine, host: str = "127.0.0.1", port: int = 8080, *,
-                 session: recorder.Session | None = None, work_dir="recordings"):  # fmt: skip
+                 session: recorder.Session | None = None, work_dir="recordings",
+                 token: bool = True):  # fmt: skip
         self.engine = engine
         self.session = session or recorder.Session(engine, "sim", work_dir)
         scratch = tempfile.mkdtemp(prefix="smaweb-experiments-")  # figures, until downloaded
         self.lab = jobs.Experiments(lambda: engine.params, scratch)
-        self.server = viser.ViserServer(host=host, port=port, label="smaweb", verbose=False)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.gate = gate.Gate(host, gate.Gate.new_token() if token else None)
+        self.server = gate.start(self.gate, port, label="smaweb", verbose=False)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False,
+                                        show_share_button=False)  # fmt: skip
+        self.guard = gate.Guard(self.server)
         self.control = Control(engine)
         c = self.control
-        self.ctx = Context(
-            self.server,
-            get=c.get,
-            set=c.set,
-            command=c.command,
-            choices=lambda key: tuple(params_mod.spec(key)["choices"]),
-        )
+        self.ctx = Context(self.server, get=c.get, set=c.set, command=c.command,
+                           spec=params_mod.spec, anyone=self.guard.anyone)  # fmt: skip
         self._build()
+        self.guard.on_change = self._holder_changed
+        self._holder_changed(self.guard.operator)
+        self.server.on_client_connect(self._greet)
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
@@ -150,11 +152,24 @@ class Dashboard:
     def port(self) -> int:
         return self.server.get_port()
 
+    @property
+    def url(self) -> str:
+        """The address to open: with the token, when there is one."""
+        return self.gate.url(self.port)
+
+    def _greet(self, client) -> None:
+        client.gui.add_markdown(f"This browser: **#{client.client_id}**")
+
+    def _holder_changed(self, client_id: int | None) -> None:
+        who = "nobody" if client_id is None else f"browser **#{client_id}**"
+        self.safety.show_holder(f"Control: {who}")
+
     def _build(self) -> None:
         ctx = self.ctx
         self.server.gui.main_panel.dock_left()
         self.server.gui.add_markdown("## smaweb — SMA actuator")
         self.safety = safety.build(ctx)
+        self.safety.take.on_click(lambda event: self.guard.take(event.client.client_id))
         self.controller = controller.build(ctx)
         self.reference = reference.build(ctx)
         self.plant = plant.build(ctx)
@@ -230,8 +245,8 @@ class Dashboard:
         if err is not None and err != self._error_shown:
             self.ctx.notify(None, "Engine error: u = 0", err + " — press Reset in Run.")
         self._error_shown = err
-        for message in self.control.refusals():
-            self.ctx.notify(None, "Refused", message)
+        for message, client in self.control.refusals():
+            self.ctx.tell(client, "Refused", message)
         self.ctx.refresh()
         self.controller.refresh_poles(self.ctx)
         self.plant.refresh_warning(self.ctx)

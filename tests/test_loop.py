@@ -260,7 +260,7 @@ def test_exception_in_thread_keeps_engine_and_server_answering():
         dash.frame()  # the publisher's work with the error in place must not raise
         assert eng.running
         assert plant.commanded[-1] == 0.0
-        with urllib.request.urlopen(f"http://127.0.0.1:{dash.port}/", timeout=10) as r:
+        with urllib.request.urlopen(dash.url, timeout=10) as r:
             assert r.status == 200 and b"<html" in r.read()[:2000].lower()
         assert "encoder on fire" in dash.run.error_md.content  # shown in the Run panel
         plant.broken = False

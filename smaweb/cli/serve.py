@@ -56,9 +56,17 @@ def main(args, p: Params) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
     host, port = args.host, args.port
+    if args.no_token and host not in LOCAL_HOSTS:
+        print(f"smaweb: --no-token is only for a loopback host ({', '.join(LOCAL_HOSTS)}), "
+              f"not {host}", file=sys.stderr)  # fmt: skip
+        return 2
     if host not in LOCAL_HOSTS:
-        print(f"smaweb: WARNING: serving on {host}: anyone who can reach this address can "
-              "drive the actuator.", file=sys.stderr)  # fmt: skip
+        print(
+            f"smaweb: WARNING: serving on {host}: anyone who can reach this address and has "
+            "the token printed below can drive the actuator; on an untrusted network, keep "
+            "it on 127.0.0.1 and use an SSH tunnel (docs/security.md).",
+            file=sys.stderr,
+        )
     if port_in_use(host, port):
         print(f"smaweb: port {port} on {host} is in use; choose another with --port",
               file=sys.stderr)  # fmt: skip
@@ -76,7 +84,8 @@ def main(args, p: Params) -> int:
     session = recorder.Session(engine, args.rig, folder)
     if args.record:
         session.start(args.record)  # before the engine starts: every sample is in the file
-    dash = Dashboard(engine, host, port, session=session, work_dir=str(folder))
+    dash = Dashboard(engine, host, port, session=session, work_dir=str(folder),
+                     token=not args.no_token)  # fmt: skip
     for r in replays:
         dash.replay.add(r)
     if port != 0 and dash.port != port:
@@ -88,8 +97,7 @@ def main(args, p: Params) -> int:
     try:
         engine.start()
         dash.start()
-        shown = f"[{host}]" if ":" in host else host
-        print(f"smaweb: dashboard at http://{shown}:{dash.port}/  (Ctrl-C to stop)", flush=True)
+        print(f"smaweb: dashboard at {dash.url}  (Ctrl-C to stop)", flush=True)
         while engine.running and not stop_requested.wait(0.2):
             pass
         return 0 if stop_requested.is_set() else 1

@@ -37,6 +37,9 @@ applied by the engine thread only between two steps, never during one:
 ``reset_filter``        the Kalman filter alone
 ======================  ====================================================================
 
+``controller.u_max`` and ``controller.cutoff_c`` are hardware limits: a ``set`` may lower them,
+never raise them above the values the engine was started with (:data:`LIMITS`).
+
 Timing: step k is due at the absolute time ``t0 + k Ts / speed`` (no drift). Each step records
 its scheduled time, lateness (start minus deadline) and compute time in the telemetry; a step
 that ends after the next deadline counts as an overrun and the deadlines it missed are skipped.
@@ -94,6 +97,7 @@ class Kind(enum.Enum):
 
 
 SIM_ONLY = frozenset((Kind.PAUSE, Kind.RESUME, Kind.STEP, Kind.SPEED))
+LIMITS = ("controller.u_max", "controller.cutoff_c")  # hardware limits: fixed at start
 
 
 @dataclass(frozen=True)
@@ -138,6 +142,8 @@ class Engine:
         self.simulated = self.plant.truth() is not None
         self.time_fn, self.sleep_fn = time_fn, sleep_fn
         self._p = p
+        # the current cap and the cut-off can be lowered while it runs, never raised
+        self.limits = {k: getattr(p.controller, k.split(".")[1]) for k in LIMITS}
         self.closed_loop = ClosedLoop(p, self.plant)
         self.telemetry = RingBuffer(capacity or capacity_for(p.loop.ts_s))
         self._queue: queue.SimpleQueue[tuple[Command, Future]] = queue.SimpleQueue()
@@ -334,9 +340,11 @@ class Engine:
                 self._handlers[cmd.kind](cmd.value)
             except Exception as e:  # noqa: BLE001 - refused; reported through the Future
                 self.refused += 1
+                self._publish()
                 fut.set_exception(e)
             else:
                 self.commands += 1
+                self._publish()  # status() shows the command's effect once its Future resolves
                 fut.set_result(self._p)
 
     def _estop(self, value) -> None:
@@ -355,6 +363,12 @@ class Engine:
     def _set(self, values: dict[str, Any]) -> None:
         new = params_mod.with_values(self._p, values)
         old = self._p
+        for key, limit in self.limits.items():  # the hardware limits the engine started with
+            section, _, name = key.partition(".")
+            value = getattr(getattr(new, section), name)
+            if value > limit:
+                raise EngineError(f"{key} = {value!r}: above the limit {limit!r} this engine "
+                                  f"started with (raise it at start: --set {key}=...)")  # fmt: skip
         if new.loop.ts_s != old.loop.ts_s:
             raise EngineError("loop.ts_s cannot change while the engine runs; restart it")
         if new.loop.speed != old.loop.speed:

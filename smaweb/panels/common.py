@@ -33,30 +33,44 @@ class Binding:
 class Context:
     """The panels' view of the engine; built by ``server.py``.
 
-    ``get(key)`` the value in force; ``set(values)`` validates ``{"section.key": value}`` and
-    queues it, returning None or the refusal message; ``command(kind, value)`` queues an engine
-    command (pause, estop, ...); ``choices(key)`` the values a parameter allows (a dropdown's
-    options come from there, never from a copy in the panel); ``view`` holds display settings
-    shared by every browser.
+    ``get(key)`` the value in force; ``set(values, client)`` validates ``{"section.key":
+    value}`` and queues it, returning None or the refusal message (a refusal found later, by
+    the engine, is told to ``client``); ``command(kind, value)`` queues an engine
+    command (pause, estop, ...); ``spec(key)`` a parameter's metadata (``choices``, ``lo``,
+    ``hi``: a dropdown's options and a number field's range come from there, never from a copy
+    in the panel); ``anyone(handle)`` marks a control every browser may use, not only the one
+    that holds control (STOP, Take control, downloads); ``view`` holds display settings shared
+    by every browser.
     """
 
     server: viser.ViserServer
     get: Callable[[str], Any]
-    set: Callable[[dict[str, Any]], str | None]
+    set: Callable[..., str | None]
     command: Callable[..., None]
-    choices: Callable[[str], tuple]
+    spec: Callable[[str], dict]
+    anyone: Callable[[Any], Any]
     view: dict[str, Any] = field(default_factory=dict)
     bindings: list[Binding] = field(default_factory=list)
 
+    def choices(self, key: str) -> tuple:
+        return tuple(self.spec(key)["choices"])
+
+    def bounds(self, key: str) -> tuple[float | None, float | None]:
+        s = self.spec(key)
+        return s["lo"], s["hi"]
+
     def notify(self, event, title: str, body: str, color: str = "red") -> None:
         """A notification for the browser that caused ``event`` (or every browser)."""
-        clients = [event.client] if event is not None and event.client is not None else None
-        for c in clients or self.server.get_clients().values():
+        self.tell(event.client if event is not None else None, title, body, color)
+
+    def tell(self, client, title: str, body: str, color: str = "red") -> None:
+        """A notification for ``client`` (None: every browser)."""
+        for c in [client] if client is not None else self.server.get_clients().values():
             c.add_notification(title, body, color=color, auto_close_seconds=8.0)
 
     def apply(self, event, values: dict[str, Any]) -> bool:
         """Validate and queue; on refusal notify and put the controls back. True if queued."""
-        err = self.set(values)
+        err = self.set(values, event.client if event is not None else None)
         if err is None:
             return True
         self.notify(event, "Refused", err)

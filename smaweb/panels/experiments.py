@@ -57,10 +57,11 @@ class ExperimentsPanel:
         h["png"].disabled = not self.figures
 
 
-def _controls(gui) -> dict:
-    h = {}
+def _controls(ctx: Context) -> dict:
+    gui, h = ctx.server.gui, {}
     h["kind"] = gui.add_dropdown("Experiment", tuple(KINDS), initial_value="Table 2 (frequencies)")
-    h["periods"] = gui.add_number("Periods measured", 3, min=1, max=100, step=1,
+    lo, hi = ctx.bounds("experiment.periods")
+    h["periods"] = gui.add_number("Periods measured", 3, min=lo, max=hi, step=1,
                                   hint="experiment.periods, after one warm-up period")  # fmt: skip
     h["freqs"] = gui.add_text("Sweep frequencies (Hz)", "1/10, 1/20, 1/30")
     h["loads"] = gui.add_text("Sweep loads (kg)", "0.3, 0.5")
@@ -69,17 +70,16 @@ def _controls(gui) -> dict:
     h["bar"] = gui.add_progress_bar(0.0)
     h["state"] = gui.add_markdown("Runs in a background process at low priority, faster than "
                                   "real time, with the parameters in force.")  # fmt: skip
-    h["json"] = gui.add_button("Download JSON", icon="download", disabled=True)
+    h["json"] = ctx.anyone(gui.add_button("Download JSON", icon="download", disabled=True))
     h["figure"] = gui.add_dropdown("Figure", ("(none)",))
-    h["png"] = gui.add_button("Download PNG", icon="download", disabled=True)
+    h["png"] = ctx.anyone(gui.add_button("Download PNG", icon="download", disabled=True))
     h["result"] = gui.add_markdown("")
     return h
 
 
 def build(ctx: Context, panel, worker: Worker, start, cancel, parse_list) -> ExperimentsPanel:
-    gui = ctx.server.gui
     with panel.add_tab("Experiments", icon="flask"):
-        h = _controls(gui)
+        h = _controls(ctx)
     ep = ExperimentsPanel(ctx, h)
 
     def run(event) -> None:

@@ -31,6 +31,7 @@ def build(ctx: Context) -> NominalPanel:
     with gui.add_folder("Nominal model", expand_by_default=False):
         gui.add_markdown("The controller's model; the simulated plant keeps its own wire.")
         for key, label, step in FIELDS:
-            h = gui.add_number(label, float(ctx.get(key)), step=step)
+            lo, hi = ctx.bounds(key)
+            h = gui.add_number(label, float(ctx.get(key)), min=lo, max=hi, step=step)
             fields[key] = bind(ctx, h, key)
     return NominalPanel(fields)

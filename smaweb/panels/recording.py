@@ -43,8 +43,14 @@ def build(ctx: Context, worker: Worker, session) -> RecordingPanel:
         name = gui.add_text("File name", initial_value="", hint=hint)
         button = gui.add_button("Record", icon="player-record", color="red")
         status_md = gui.add_markdown("not recording")
-        download = gui.add_button("Download recording", icon="download", disabled=True,
-                                  hint="the CSV and its JSON sidecar, to this browser")  # fmt: skip
+        download = ctx.anyone(
+            gui.add_button(
+                "Download recording",
+                icon="download",
+                disabled=True,
+                hint="the CSV and its JSON sidecar, to this browser",
+            )
+        )
     panel = RecordingPanel(name, button, status_md, download)
 
     def toggle(event) -> None:

@@ -1,4 +1,9 @@
-"""Safety panel: current cap, model-temperature cut-off, and the latching STOP button."""
+"""Safety panel: STOP (any browser), who holds control, the current cap and the cut-off.
+
+The cap and the cut-off can be lowered from the page, never raised above the values the server
+started with (the hardware limits: ``--set controller.u_max=...``, ``controller.cutoff_c``):
+the sliders end there and the engine refuses more.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,9 @@ import math
 from dataclasses import dataclass
 
 from .common import Context, bind
+
+CAP_MIN_A = 0.26  # the open-loop sine of Table 1 peaks at 0.26 A (openloop.current_max_a)
+CUTOFF_MIN_C = 60.0  # below the martensite start: a lower cut-off would stop every heating
 
 
 @dataclass
@@ -15,6 +23,12 @@ class SafetyPanel:
     stop: object
     release: object
     state_md: object
+    take: object
+    holder_md: object
+
+    def show_holder(self, text: str) -> None:
+        if self.holder_md.content != text:
+            self.holder_md.content = text
 
     def update(self, stopped: bool, cutoff: bool) -> None:
         text = ("**STOPPED** — u = 0 until released" if stopped else
@@ -29,19 +43,34 @@ class SafetyPanel:
 def build(ctx: Context) -> SafetyPanel:
     gui = ctx.server.gui
     with gui.add_folder("Safety"):
-        stop = gui.add_button("STOP", color="red", icon="hand-stop",
-                              hint="latches u = 0 until Release")  # fmt: skip
+        stop = ctx.anyone(
+            gui.add_button(
+                "STOP",
+                color="red",
+                icon="hand-stop",
+                hint="latches u = 0 until Release (any browser)",
+            )
+        )
         release = gui.add_button("Release", color="green", disabled=True)
         state_md = gui.add_markdown("running")
-        i_max = math.sqrt(ctx.get("controller.u_max"))
-        i0 = round(min(max(i_max, 0.26), 1.0), 2)
-        cap = gui.add_slider("Current cap (A)", 0.26, 1.0, 0.01, i0)
-        cutoff = gui.add_slider("Cut-off T_model (°C)", 60.0, 250.0, 1.0,
-                                float(ctx.get("controller.cutoff_c")))  # fmt: skip
-    bind(ctx, cap, "controller.u_max", to_engine=lambda i: i * i,
+        holder_md = gui.add_markdown("Control: nobody")
+        take = ctx.anyone(
+            gui.add_button(
+                "Take control",
+                icon="hand-finger",
+                hint="only the browser holding control changes things",
+            )
+        )
+        u_limit = ctx.get("controller.u_max")  # the hardware limit, A^2
+        i_max = math.floor(100 * math.sqrt(u_limit)) / 100
+        cap = gui.add_slider("Current cap (A)", min(CAP_MIN_A, i_max), i_max, 0.01, i_max)
+        t_max = float(ctx.get("controller.cutoff_c"))  # the limit, degC
+        cutoff = gui.add_slider("Cut-off T_model (°C)", min(CUTOFF_MIN_C, t_max), t_max, 1.0,
+                                t_max)  # fmt: skip
+    bind(ctx, cap, "controller.u_max", to_engine=lambda i: min(i * i, u_limit),
          to_gui=lambda u: round(math.sqrt(u), 2))  # fmt: skip
     bind(ctx, cutoff, "controller.cutoff_c")
-    panel = SafetyPanel(cap, cutoff, stop, release, state_md)
+    panel = SafetyPanel(cap, cutoff, stop, release, state_md, take, holder_md)
 
     @stop.on_click
     def _(event) -> None:

@@ -56,19 +56,25 @@ def server_url():
 
 
 @pytest.fixture(scope="session")
-def browser_context(tmp_path_factory):
+def playwright():
+    """One playwright for the session (its sync API runs one event loop per process)."""
     from playwright.sync_api import sync_playwright
 
     if not os.access(CHROMIUM, os.X_OK):
         pytest.fail(f"{CHROMIUM} is missing: run tools/ensure-chromium.sh (make test does)")
     with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")),  # a fresh user-data-dir
-            executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1600, "height": 1000},
-        )  # fmt: skip
-        yield ctx
-        ctx.close()
+        yield pw
+
+
+@pytest.fixture(scope="session")
+def browser_context(playwright, tmp_path_factory):
+    ctx = playwright.chromium.launch_persistent_context(
+        str(tmp_path_factory.mktemp("chromium-profile")),  # a fresh user-data-dir
+        executable_path=CHROMIUM, headless=True, args=ARGS,
+        viewport={"width": 1600, "height": 1000},
+    )  # fmt: skip
+    yield ctx
+    ctx.close()
 
 
 def _open_dash(server_url, browser_context):

@@ -29,6 +29,8 @@ LABEL_JS = """(text) => {
 ERR_RE = re.compile(r"Err_track \((AM-SFC|SFC), last ([0-9.]+) s\): ([0-9.]+) mm")
 T_RE = re.compile(r"t = ([0-9.]+) s")
 YI_RE = re.compile(r"Position y: (-?[0-9.]+) mm, current i: ([0-9.]+) A")
+OWN_RE = re.compile(r"This browser: #(\d+)")
+HOLDER_RE = re.compile(r"Control: browser #(\d+)")
 
 
 @dataclass
@@ -117,6 +119,13 @@ class Dash:
 
     def click(self, button: str) -> None:
         self.page.get_by_role("button", name=button, exact=True).click()
+
+    def take_control(self) -> None:
+        """Press Take control and wait until the page shows that it holds control."""
+        me = self.wait_until(lambda: OWN_RE.search(self.text()), "this browser's id")[1]
+        self.click("Take control")
+        self.wait_until(lambda: (m := HOLDER_RE.search(self.text())) and m[1] == me,
+                        "this browser to hold control")  # fmt: skip
 
     def close_notifications(self) -> None:
         """Close every notification (the software-WebGL notice among them).

@@ -152,6 +152,7 @@ def test_two_pages_see_each_others_changes(dash, second_page):
     try:
         a.set_slider("Amplitude (mm)", 1.0)
         b.wait_until(lambda: b.slider_value("Amplitude (mm)") == 1.0, "page B to show 1 mm")
+        b.take_control()  # one operator at a time (docs/security.md)
         b.set_slider("Offset (mm)", 11.0)
         a.wait_until(lambda: a.slider_value("Offset (mm)") == 11.0, "page A to show 11 mm")
         t_set = a.wait_sim(0.5).t_s
@@ -163,9 +164,11 @@ def test_two_pages_see_each_others_changes(dash, second_page):
         assert new and min(new) >= 10.0 - 1e-6 and max(new) <= 12.0 + 1e-6, new
         b.click_checkbox("Compensation (AM-SFC)")
         a.wait_until(lambda: not a.checked("Compensation (AM-SFC)"), "page A to show SFC")
+        a.take_control()
         a.click_checkbox("Compensation (AM-SFC)")
         b.wait_until(lambda: b.checked("Compensation (AM-SFC)"), "page B to show AM-SFC")
     finally:
+        a.take_control()
         a.set_slider("Amplitude (mm)", 4.0)
         a.set_slider("Offset (mm)", 6.0)
         if not a.checked("Compensation (AM-SFC)"):
