@@ -29,7 +29,7 @@ def test_clamp_and_watchdog_hold_on_any_command_stream(periods):
         if cmd is not None:
             enable, ua, offset = cmd
             seq += 1
-            dev.on_message(pr.Command(seq, pr.ENABLE if enable else 0, ua), now + offset)
+            dev.on_message(pr.CurrentCommand(seq, pr.ENABLE if enable else 0, ua), now + offset)
             last_cmd = k * TS + offset
         now += TS
         tel = dev.tick(now)
@@ -45,7 +45,7 @@ def test_clamp_and_watchdog_hold_on_any_command_stream(periods):
 def test_hello_turns_the_current_off():
     dev = Device(Params(), LIMIT_A)
     dev.on_message(pr.Hello(pr.VERSION, 1), 0.0)
-    dev.on_message(pr.Command(1, pr.ENABLE, 300_000), 0.001)
+    dev.on_message(pr.CurrentCommand(1, pr.ENABLE, 300_000), 0.001)
     assert dev.tick(TS).current_ua == 300_000
     ack = dev.on_message(pr.Hello(pr.VERSION, 2), TS + 0.001)  # a new session
     assert isinstance(ack, pr.HelloAck) and ack.nonce == 2

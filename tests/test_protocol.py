@@ -19,8 +19,8 @@ i32 = st.integers(-(2**31), 2**31 - 1)
 messages = st.one_of(
     st.builds(pr.Hello, u16, u32),
     st.builds(pr.HelloAck, u16, u32, u32, u16, u32, u8),
-    st.builds(pr.Command, u16, u8, u32),
-    st.builds(pr.Telemetry, u16, u16, u32, i32, u32, u8, u16),
+    st.builds(pr.CurrentCommand, u16, u8, u32),
+    st.builds(pr.DeviceTelemetry, u16, u16, u32, i32, u32, u8, u16),
     st.builds(pr.Heartbeat, u32),
     st.builds(pr.HeartbeatEcho, u32, u32),
 )
@@ -35,7 +35,7 @@ def test_crc_is_ccitt_false():
 
 def test_worked_example_of_the_protocol_doc():
     # The frame printed in docs/rig-protocol.md, section "Worked example", byte for byte.
-    msg = pr.Command(seq=1, flags=pr.ENABLE, current_ua=300_000)
+    msg = pr.CurrentCommand(seq=1, flags=pr.ENABLE, current_ua=300_000)
     assert pr.encode(msg).hex(" ") == "03 02 01 05 01 e0 93 04 03 ef c5 00"
 
 
@@ -111,8 +111,8 @@ def test_overlong_frame_is_dropped_once():
 
 @pytest.mark.parametrize(
     "msg",
-    [pr.Command(seq=-1), pr.Command(current_ua=2**32), pr.Telemetry(counts=2**31),
-     pr.Hello(version=1.5)],
+    [pr.CurrentCommand(seq=-1), pr.CurrentCommand(current_ua=2**32),
+     pr.DeviceTelemetry(counts=2**31), pr.Hello(version=1.5)],
 )  # fmt: skip
 def test_encoding_out_of_range_fields_raises_protocol_error(msg):
     with pytest.raises(pr.ProtocolError):
@@ -120,7 +120,7 @@ def test_encoding_out_of_range_fields_raises_protocol_error(msg):
 
 
 def test_wrong_length_and_unknown_type():
-    body = bytes([pr.Command.TYPE]) + struct.pack("<HB", 1, 1)  # current_ua missing
+    body = bytes([pr.CurrentCommand.TYPE]) + struct.pack("<HB", 1, 1)  # current_ua missing
     with pytest.raises(pr.ProtocolError, match="payload of 3 bytes"):
         pr.unpack_body(body + struct.pack("<H", pr.crc16(body)))
     body = b"\x7e\x01"

@@ -205,12 +205,12 @@ def handshake(port: serial.Serial) -> pr.FrameParser:
     raise AssertionError("no HELLO_ACK")
 
 
-def telemetry(port, parser, seconds: float, each=None) -> list[pr.Telemetry]:
-    out: list[pr.Telemetry] = []
+def telemetry(port, parser, seconds: float, each=None) -> list[pr.DeviceTelemetry]:
+    out: list[pr.DeviceTelemetry] = []
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         for m in parser.feed(port.read(port.in_waiting or 1)):
-            if isinstance(m, pr.Telemetry):
+            if isinstance(m, pr.DeviceTelemetry):
                 out.append(m)
                 if each:
                     each(m)
@@ -225,13 +225,13 @@ def test_the_device_drops_bad_commands_and_counts_them(procs, tmp_path):
 
         def keep_commanding(m):  # a valid command every period keeps the watchdog fed
             state["seq"] += 1
-            port.write(pr.encode(pr.Command(state["seq"], pr.ENABLE, state["ua"])))
+            port.write(pr.encode(pr.CurrentCommand(state["seq"], pr.ENABLE, state["ua"])))
 
         telemetry(port, parser, 0.2, keep_commanding)
-        bad = bytearray(pr.pack_body(pr.Command(500, pr.ENABLE, 440_000)))
+        bad = bytearray(pr.pack_body(pr.CurrentCommand(500, pr.ENABLE, 440_000)))
         bad[-1] ^= 0xFF
         wrong = [pr.cobs_encode(bytes(bad)) + b"\x00",  # a bad CRC
-                 pr.encode(pr.Command(501, pr.ENABLE, 440_000))[:6] + b"\x00",  # truncated
+                 pr.encode(pr.CurrentCommand(501, pr.ENABLE, 440_000))[:6] + b"\x00",  # truncated
                  bytes([0x17, 0xFE, 0x03, 0x99, 0x42]) + b"\x00"]  # random bytes  # fmt: skip
         port.write(b"".join(wrong))
         state["ua"] = 250_000
@@ -251,7 +251,7 @@ def test_the_device_watchdog_trips_when_the_host_stops_sending(procs, tmp_path):
         def command(m):
             if seq["n"] < 60:  # 60 periods = 0.3 s of commands, then the host goes quiet
                 seq["n"] += 1
-                port.write(pr.encode(pr.Command(seq["n"], pr.ENABLE, 300_000)))
+                port.write(pr.encode(pr.CurrentCommand(seq["n"], pr.ENABLE, 300_000)))
             else:  # heartbeats go on: they show the link alive but do not feed the watchdog
                 port.write(pr.encode(pr.Heartbeat(m.seq)))
 

@@ -17,6 +17,7 @@ VALUE ms (8), ``range`` telemetry with an impossible position and current.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import random
@@ -112,7 +113,7 @@ class Device:
                                round(WATCHDOG_S * 1e3), self.limit_ua, self.bits)  # fmt: skip
         if isinstance(msg, pr.Heartbeat):
             return pr.HeartbeatEcho(msg.token, self.t_us(now))
-        if isinstance(msg, pr.Command):
+        if isinstance(msg, pr.CurrentCommand):
             self._integrate_to(now - self.tick_wall)  # the old current up to the arrival
             self.enabled = bool(msg.flags & pr.ENABLE)
             self.set_ua = msg.current_ua if self.enabled else 0
@@ -120,7 +121,7 @@ class Device:
             self.set_current(self.set_ua)
         return None  # device -> host types arriving here are valid frames, ignored
 
-    def tick(self, now: float) -> pr.Telemetry:
+    def tick(self, now: float) -> pr.DeviceTelemetry:
         """Close the period, apply the watchdog, sample the encoder: the telemetry to send."""
         self._integrate_to(self.ts)
         self.k += 1
@@ -138,7 +139,7 @@ class Device:
         status |= pr.ST_OVERCURRENT if self.overcurrent else 0
         self.seq = (self.seq + 1) & 0xFFFF
         counts = round(s.position_m / self.step_m)
-        return pr.Telemetry(self.seq, self.cmd_seq, self.t_us(now), counts, self.applied_ua,
+        return pr.DeviceTelemetry(self.seq, self.cmd_seq, self.t_us(now), counts, self.applied_ua,
                             status, self.bad_frames & 0xFFFF)  # fmt: skip
 
 
@@ -273,17 +274,16 @@ class Emulator:
             if isinstance(msg, pr.Hello) and self.session_t0 is None:
                 self.session_t0 = now
             reply = self.dev.on_message(msg, now)
-            if isinstance(msg, pr.Command) and self.log:
+            if isinstance(msg, pr.CurrentCommand) and self.log:
                 self.log.write(f"cmd,{now:.6f},{msg.seq},,,,{self.dev.applied_ua},{msg.flags}\n")
             if reply is not None:
                 self.link.write(pr.encode(reply))
         self.dev.bad_frames += self.parser.errors - before  # device rule 3
 
-    def frame_out(self, tel: pr.Telemetry, now: float) -> bytes:
+    def frame_out(self, tel: pr.DeviceTelemetry, now: float) -> bytes:
         """The telemetry frame as the active faults would have it sent."""
         if self.active("range", now):
-            tel = pr.Telemetry(tel.seq, tel.cmd_seq, tel.t_us, 2**31 - 1, 5_000_000, tel.status,
-                               tel.bad_frames)  # fmt: skip
+            tel = dataclasses.replace(tel, counts=2**31 - 1, current_ua=5_000_000)
         body = bytearray(pr.pack_body(tel))
         f = self.active("crc", now)
         if f and self.rng.random() < f.value:

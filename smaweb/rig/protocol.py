@@ -99,7 +99,7 @@ class HelloAck:
 
 
 @dataclass(frozen=True)
-class Command:
+class CurrentCommand:
     """Host -> device every period: the current set-point, applied at the next period start."""
 
     TYPE: ClassVar[int] = 0x02
@@ -110,7 +110,7 @@ class Command:
 
 
 @dataclass(frozen=True)
-class Telemetry:
+class DeviceTelemetry:
     """Device -> host every period, sampled at the period start."""
 
     TYPE: ClassVar[int] = 0x82
@@ -143,9 +143,9 @@ class HeartbeatEcho:
     t_us: int = 0
 
 
-Message = Hello | HelloAck | Command | Telemetry | Heartbeat | HeartbeatEcho
+Message = Hello | HelloAck | CurrentCommand | DeviceTelemetry | Heartbeat | HeartbeatEcho
 MESSAGES: dict[int, type] = {
-    m.TYPE: m for m in (Hello, HelloAck, Command, Telemetry, Heartbeat, HeartbeatEcho)
+    m.TYPE: m for m in (Hello, HelloAck, CurrentCommand, DeviceTelemetry, Heartbeat, HeartbeatEcho)
 }
 
 

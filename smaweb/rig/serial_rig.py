@@ -259,7 +259,7 @@ class SerialRig:
         ua = pr.current_to_ua(u)
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFFFF
-            frame = pr.encode(pr.Command(self._seq, pr.ENABLE if ua else 0, ua))
+            frame = pr.encode(pr.CurrentCommand(self._seq, pr.ENABLE if ua else 0, ua))
             return self._seq if self._write_locked(frame, "commands") else None
 
     def _wait_next(self) -> None:
@@ -367,7 +367,7 @@ class SerialRig:
             msgs = self._read(ser)
             now = self.clock()
             for m in msgs:
-                if isinstance(m, pr.Telemetry):
+                if isinstance(m, pr.DeviceTelemetry):
                     last = now
                     self._on_telemetry(m, now)
                 elif isinstance(m, pr.HeartbeatEcho):
@@ -382,14 +382,14 @@ class SerialRig:
                 self.rtt_s.append(now - sent)
                 self._cv.notify_all()
 
-    def _dt(self, tel: pr.Telemetry, now: float) -> float:
+    def _dt(self, tel: pr.DeviceTelemetry, now: float) -> float:
         """Device-clock time since the previous telemetry, s (the first of a session: wall)."""
         s = self._session
         if s["t_us"] is None:
             return 0.0 if self._arrival is None else max(now - self._arrival, self.ts_s)
         return ((tel.t_us - s["t_us"]) & 0xFFFFFFFF) * 1e-6
 
-    def _on_telemetry(self, tel: pr.Telemetry, now: float) -> None:
+    def _on_telemetry(self, tel: pr.DeviceTelemetry, now: float) -> None:
         with self._cv:
             s, c = self._session, self.counters
             gap = None if s["seq"] is None else (tel.seq - s["seq"]) & 0xFFFF
