@@ -193,7 +193,9 @@ class FrameParser:
     """Streaming parser: ``feed(bytes)`` returns the whole messages; errors are counted.
 
     Empty frames (0x00 0x00) are ignored, so a sender may send a 0x00 first to resynchronise.
-    A frame longer than MAX_FRAME is dropped as soon as it is seen to be too long.
+    A frame longer than MAX_FRAME is dropped as soon as it is seen to be too long. A reader that
+    splits the stream at 0x00 itself (pyserial's ``Packetizer``) uses the two steps of ``feed``:
+    ``take(frame)`` for each frame and ``trim(pending)`` for what is left undelimited.
     """
 
     def __init__(self) -> None:
@@ -206,25 +208,35 @@ class FrameParser:
     def feed(self, data: bytes) -> list[Message]:
         out: list[Message] = []
         self.buffer.extend(data)
-        while True:
-            end = self.buffer.find(0)
-            if end < 0:
-                break
-            frame = bytes(self.buffer[:end])
+        while (end := self.buffer.find(0)) >= 0:
+            msg = self.take(bytes(self.buffer[:end]))
             del self.buffer[: end + 1]
-            if self._overlong:
-                self._overlong = False
-                continue
-            if frame:
-                msg = self._decode(frame)
-                if msg is not None:
-                    out.append(msg)
-        if len(self.buffer) > MAX_FRAME:
+            if msg is not None:
+                out.append(msg)
+        self.trim(self.buffer)
+        return out
+
+    def take(self, frame: bytes) -> Message | None:
+        """One frame without its 0x00: its message, or None (empty, the tail of an overlong
+        frame, or a bad frame, counted)."""
+        if self._overlong:
+            self._overlong = False
+            return None
+        return self._decode(frame) if frame else None
+
+    def trim(self, pending: bytearray) -> None:
+        """Drop ``pending`` (the bytes since the last 0x00) once it is longer than a frame can
+        be, counting one framing error; the rest of that frame, up to its 0x00, is dropped too."""
+        if len(pending) > MAX_FRAME:
             if not self._overlong:
                 self.framing_errors += 1
             self._overlong = True
-            self.buffer.clear()
-        return out
+            pending.clear()
+
+    def reset(self) -> None:
+        """Forget any partial frame (a new connection); the counters go on."""
+        self.buffer.clear()
+        self._overlong = False
 
     def _decode(self, frame: bytes) -> Message | None:
         try:
