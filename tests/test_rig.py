@@ -112,7 +112,7 @@ def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path
     em.terminate()
     em.wait(timeout=10)
     with open(em.err_path) as f:
-        pauses = int(re.search(r"(\d+) pauses", f.read()).group(1))
+        pauses = int(re.search(r"pauses (\d+)", f.read()).group(1))
     # Periods the machine did not run in real time, on either side: the emulator was kept from
     # running for more than a period (its world paused), or the host's sample came late (it
     # sent u = 0 for that period). Unloaded this machine loses about 2 % of periods; beyond 3 %

@@ -256,7 +256,7 @@ class Emulator:
         self.rng = random.Random(seed)
         self.session_t0: float | None = None
         self.delayed: list[tuple[float, bytes]] = []
-        self.lost = 0  # telemetry frames the link would not take
+        self.lost = 0  # telemetry frames the link would not take (buffer full, or closed)
         self.dropped_link = False
         self.pauses = 0  # times the process was too late to keep the schedule
         self.stop = False
@@ -301,8 +301,8 @@ class Emulator:
         if self.log:
             self.log.write(f"tel,{now:.6f},{tel.seq},{tel.cmd_seq},{tel.t_us},{tel.counts},"
                            f"{tel.current_ua},{tel.status}\n")  # fmt: skip
-        if self.active("stall", now):
-            return
+        if self.session_t0 is None or self.active("stall", now):
+            return  # no telemetry before the first HELLO (docs/rig-protocol.md, section 4)
         frame = self.frame_out(tel, now)
         f = self.active("delay", now)
         if f or self.delayed:  # behind the held ones, so the order stays
@@ -365,6 +365,8 @@ def run(params: Params, *, tcp: int | None, link_path: str | None, log_path: str
         emu.run()
     finally:
         link.close()
-        log(f"stopped: {dev.k} periods, {dev.bad_frames} bad frames, {dev.trips} watchdog "
-            f"trips, {emu.lost} telemetry frames lost, {emu.pauses} pauses")  # fmt: skip
+        log(f"stopped after {dev.k} periods; counters: bad frames received {dev.bad_frames}, "
+            f"watchdog trips {dev.trips}, pauses {emu.pauses} (kept from running for more than "
+            f"a period), telemetry frames the link did not take {emu.lost} (its buffer full or "
+            f"closed: nobody reading, as once the host has closed the port)")  # fmt: skip
     return 0
