@@ -10,6 +10,7 @@ from .engine.sma import Wire
 def make_plant(url: str, p: Params, wire: Wire | None = None) -> PlantInterface:
     """The simulated plant for ``"sim"`` (``wire``: its wire, by default the plant wire of
     ``p``), else the serial rig at ``url``; pyserial is imported only when a rig is asked for.
+    A URL no rig can be behind raises ``rig.url.RigError`` (a ValueError) here, at once.
     The plant is not opened yet: call ``open(timeout_s)`` (or use it as a context manager)."""
     if url == "sim":
         return SimulatedPlant(p, wire=wire)

@@ -1,15 +1,18 @@
-"""The rig codec: round trips, arbitrary bytes, the streaming parser, reference values."""
+"""The rig codec: round trips, arbitrary bytes, the streaming parser (and the link's reader on
+pyserial's Packetizer), reference values."""
 
 from __future__ import annotations
 
 import binascii
 import struct
+from types import SimpleNamespace
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from smaweb.rig import protocol as pr
+from smaweb.rig.link import FrameReader
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)
@@ -132,3 +135,23 @@ def test_current_to_ua():
     # u = i^2: 0.09 A^2 is 0.3 A = 300000 uA; negative or NaN u is no current at all.
     assert pr.current_to_ua(0.09) == 300_000
     assert pr.current_to_ua(-1.0) == pr.current_to_ua(float("nan")) == 0
+
+
+@settings(max_examples=200)
+@given(st.lists(st.one_of(messages.map(pr.encode), st.binary(max_size=90)), max_size=8),
+       st.integers(1, 40))  # fmt: skip
+def test_the_links_packetizer_reads_a_stream_as_the_parser_does(parts, chunk):
+    # the link reads through pyserial's Packetizer (rig/link.py FrameReader), which splits
+    # the stream itself; fed the same bytes cut anywhere, it yields what FrameParser.feed does
+    # and counts the same errors. FrameReader needs only a parser and a taker of messages.
+    data = b"".join(parts)
+    ref = pr.FrameParser()
+    want = ref.feed(data)
+    got: list = []
+    reader = FrameReader(SimpleNamespace(parser=pr.FrameParser(), on_message=got.append))
+    for i in range(0, len(data), chunk):
+        reader.data_received(data[i : i + chunk])
+    p = reader.link.parser
+    assert got == want
+    assert (p.frames, p.crc_errors, p.framing_errors) == (ref.frames, ref.crc_errors,
+                                                          ref.framing_errors)  # fmt: skip

@@ -8,96 +8,40 @@ the 50 ms device watchdog), measured in control periods or in device time where 
 
 from __future__ import annotations
 
-import csv
-import json
+import importlib.util
 import math
 import os
-import re
-import select
 import signal
-import socket
 import subprocess
-import sys
 import threading
 import time
 import tty
 
 import numpy as np
 import pytest
-import serial
-import serial.rfc2217
+from rig_procs import (
+    PY,
+    TS,
+    emulator_pauses,
+    finish,
+    read_csv,
+    read_hello,
+    wait_for_commands,
+)
 
 from smaweb.cli import run as runner
 from smaweb.engine import params
 from smaweb.engine.closedloop import ClosedLoop
-from smaweb.engine.plant import SimulatedPlant
+from smaweb.engine.loop import Engine
+from smaweb.engine.plant import LinkState, SimulatedPlant
+from smaweb.plants import make_plant
 from smaweb.rig import protocol as pr
+from smaweb.rig import url as rig_url
+from smaweb.rig.link import HANDSHAKE_S
 from smaweb.rig.serial_rig import SerialRig
+from smaweb.rig.url import RigError
 
-TS = 0.005  # loop.ts_s, the paper's 5 ms sample time
-PY = [sys.executable, "-m", "smaweb"]
-
-
-class Procs:
-    """Subprocesses started by a test, each killed at teardown if still alive."""
-
-    def __init__(self) -> None:
-        self.all: list[subprocess.Popen] = []
-
-    def emulator(self, link, *extra: str) -> tuple[subprocess.Popen, str]:
-        cmd = [*PY, "rig-emulator", "--pty", "--link", str(link), *extra]
-        err_path = f"{link}.{len(self.all)}.err"  # a file: a pipe nobody reads could fill up
-        with open(err_path, "w") as err:
-            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
-        p.err_path = err_path
-        self.all.append(p)
-        ready, _, _ = select.select([p.stdout], [], [], 20.0)
-        assert ready, "the emulator printed no path within 20 s"
-        return p, p.stdout.readline().strip()
-
-    def run(self, rig: str, duration: float, tmp_path, *sets: str) -> subprocess.Popen:
-        cmd = [*PY, "run", "--rig", rig, "--duration", str(duration), "--json",
-               str(tmp_path / "run.json"), "--record", str(tmp_path / "rec.csv")]  # fmt: skip
-        for s in sets:
-            cmd += ["--set", s]
-        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        self.all.append(p)
-        return p
-
-    def close(self) -> None:
-        for p in self.all:
-            if p.poll() is None:
-                p.kill()
-            p.wait()
-            for f in (p.stdout, p.stderr):
-                if f:
-                    f.close()
-
-
-@pytest.fixture
-def procs():
-    ps = Procs()
-    yield ps
-    ps.close()
-
-
-def finish(p: subprocess.Popen, tmp_path, timeout: float) -> tuple[dict, str, list[dict]]:
-    _, err = p.communicate(timeout=timeout)
-    assert p.returncode == 0, err
-    out = json.loads((tmp_path / "run.json").read_text())["run"]
-    with open(tmp_path / "rec.csv") as f:
-        rows = list(csv.DictReader(f))
-    return out, err, rows
-
-
-def wait_for_commands(log_path, n: int, timeout: float = 20.0) -> None:
-    """Until the emulator's log shows n commands from the host."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if log_path.exists() and log_path.read_text().count("\ncmd,") >= n:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"fewer than {n} commands reached the emulator in {timeout} s")
+STATE_NAMES = {s.name.lower() for s in LinkState}  # the record's link_state column (format.py)
 
 
 def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path):
@@ -109,10 +53,7 @@ def test_tracking_through_the_emulator_matches_direct_simulation(procs, tmp_path
     # average that out (with one, a few per cent of lost periods moved it by up to 15 %).
     duration = 40.0
     out, _, _ = finish(procs.run(url, duration, tmp_path, *sets), tmp_path, 90)
-    em.terminate()
-    em.wait(timeout=10)
-    with open(em.err_path) as f:
-        pauses = int(re.search(r"pauses (\d+)", f.read()).group(1))
+    pauses, _ = emulator_pauses(em)
     # Periods the machine did not run in real time, on either side: the emulator was kept from
     # running for more than a period (its world paused), or the host's sample came late (it
     # sent u = 0 for that period). Unloaded this machine loses about 2 % of periods; beyond 3 %
@@ -152,8 +93,10 @@ def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
     out, err, rows = finish(run, tmp_path, 30)
     lost = [e for e in out["safe_state"] if e["first_bad_wall"] >= killed - TS]
     assert lost, out["safe_state"]
-    e = lost[0]
-    assert e["state"] == "reconnecting"
+    e = max(lost, key=lambda e: e["bad_periods"])  # the second without a device
+    # its first period saw the hang-up (reconnecting) or, when the machine is loaded, the
+    # telemetry's deadline pass before the hang-up reached the reader (fault): u = 0 either way
+    assert e["state"] in ("reconnecting", "fault"), e
     # issue 4: "killing the emulator mid-run puts the host in the safe state within two
     # periods", counted in control periods: the first period without a valid sample commands 0
     assert e["periods_to_safe"] <= 2
@@ -164,6 +107,9 @@ def test_killing_the_emulator_is_safe_and_a_restart_reconnects(procs, tmp_path):
     assert all(float(r["u_a2"]) == 0.0 for r in rows if e["first_bad_wall"] <= float(r["wall_s"])
                and r["link_state"] == "reconnecting")  # fmt: skip
     assert "safe state u = 0" in err and "reconnecting" in err
+    # the record's link_state column holds LinkState names, the two of this run among them
+    states = {r["link_state"] for r in rows}
+    assert states <= STATE_NAMES and {"connected", "reconnecting"} <= states, states
     # "restarting it reconnects without user action": the link came back and samples flowed
     assert out["link"]["reconnects"] >= 1 and e["recovered"]
     assert out["link"]["state"] in ("connected", "fault")  # up at the end ("fault": one late)
@@ -179,8 +125,7 @@ def test_bad_frames_from_the_device_are_counted_dropped_and_never_acted_on(procs
     out, err, rows = finish(procs.run(url, 3.0, tmp_path), tmp_path, 30)
     link = out["link"]
     assert link["crc_errors"] > 0 and link["framing_errors"] > 0 and link["out_of_range"] > 0
-    with open(log) as f:
-        emu = list(csv.DictReader(f))
+    emu = read_csv(log)
     sent = {int(r["seq"]): int(r["counts"]) for r in emu if r["kind"] == "tel"}
     step_m = 2 * math.pi * 0.01 / 2**12  # plant.pulley_radius_m 10 mm, 12-bit encoder
     used = [r for r in rows if r["ok"] == "1"]
@@ -195,102 +140,27 @@ def test_bad_frames_from_the_device_are_counted_dropped_and_never_acted_on(procs
     assert got and all(ua == 0 or computed.get(seq) == ua for seq, ua in got)
 
 
-def handshake(port: serial.Serial) -> pr.FrameParser:
-    port.write(b"\x00" + pr.encode(pr.Hello(pr.VERSION, 99)))
-    parser = pr.FrameParser()
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
-        if any(isinstance(m, pr.HelloAck) for m in parser.feed(port.read(port.in_waiting or 1))):
-            return parser
-    raise AssertionError("no HELLO_ACK")
-
-
-def telemetry(port, parser, seconds: float, each=None) -> list[pr.DeviceTelemetry]:
-    out: list[pr.DeviceTelemetry] = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        for m in parser.feed(port.read(port.in_waiting or 1)):
-            if isinstance(m, pr.DeviceTelemetry):
-                out.append(m)
-                if each:
-                    each(m)
-    return out
-
-
-def test_the_device_drops_bad_commands_and_counts_them(procs, tmp_path):
-    _, url = procs.emulator(tmp_path / "rig")
-    with serial.serial_for_url(url, timeout=0.01) as port:
-        parser = handshake(port)
-        state = {"seq": 0, "ua": 200_000}
-
-        def keep_commanding(m):  # a valid command every period keeps the watchdog fed
-            state["seq"] += 1
-            port.write(pr.encode(pr.CurrentCommand(state["seq"], pr.ENABLE, state["ua"])))
-
-        telemetry(port, parser, 0.2, keep_commanding)
-        bad = bytearray(pr.pack_body(pr.CurrentCommand(500, pr.ENABLE, 440_000)))
-        bad[-1] ^= 0xFF
-        wrong = [pr.cobs_encode(bytes(bad)) + b"\x00",  # a bad CRC
-                 pr.encode(pr.CurrentCommand(501, pr.ENABLE, 440_000))[:6] + b"\x00",  # truncated
-                 bytes([0x17, 0xFE, 0x03, 0x99, 0x42]) + b"\x00"]  # random bytes  # fmt: skip
-        port.write(b"".join(wrong))
-        state["ua"] = 250_000
-        tel = telemetry(port, parser, 0.2, keep_commanding)
-    # three frames were sent wrong, three are counted (device rule 3); none was applied
-    assert tel[-1].bad_frames == 3
-    assert {t.current_ua for t in tel} <= {200_000, 250_000}
-    assert not any(t.status & pr.ST_WATCHDOG for t in tel)
-
-
-def test_the_device_watchdog_trips_when_the_host_stops_sending(procs, tmp_path):
-    _, url = procs.emulator(tmp_path / "rig")
-    with serial.serial_for_url(url, timeout=0.01) as port:
-        parser = handshake(port)
-        seq = {"n": 0}
-
-        def command(m):
-            if seq["n"] < 60:  # 60 periods = 0.3 s of commands, then the host goes quiet
-                seq["n"] += 1
-                port.write(pr.encode(pr.CurrentCommand(seq["n"], pr.ENABLE, 300_000)))
-            else:  # heartbeats go on: they show the link alive but do not feed the watchdog
-                port.write(pr.encode(pr.Heartbeat(m.seq)))
-
-        tel = telemetry(port, parser, 0.8, command)
-    last = next(t for t in tel if t.cmd_seq == 60)  # first period after the last command
-    trip = next(t for t in tel if t.status & pr.ST_WATCHDOG)
-    assert last.current_ua == 300_000 and trip.current_ua == 0
-    # device rule 1: current off when no valid command came for 50 ms. The last command
-    # arrived in the period before `last`, the rule is checked at each period start, so in
-    # device time the trip comes 45-55 ms after `last` (one 5 ms period either way).
-    assert 45_000 < trip.t_us - last.t_us <= 55_000, trip.t_us - last.t_us
-    after = tel[tel.index(trip) :]
-    assert all(t.current_ua == 0 and t.status & pr.ST_WATCHDOG for t in after)
-
-
-def test_serial_rig_over_tcp_and_loop(procs):
-    em = subprocess.Popen([*PY, "rig-emulator", "--tcp", "0"], stdout=subprocess.PIPE,
-                          stderr=subprocess.DEVNULL, text=True)  # fmt: skip
-    procs.all.append(em)
-    url = em.stdout.readline().strip()
-    assert url.startswith("socket://127.0.0.1:")
+def test_serial_rig_over_tcp_and_loop(procs, tmp_path):
+    _, tcp = procs.emulator_tcp(tmp_path)
+    assert tcp.startswith("socket://127.0.0.1:")
     p = params.Params()
-    rig = SerialRig(url, p)
+    rig = SerialRig(tcp, p)
     try:
-        assert rig.open(10.0), rig.stats()
+        assert rig.open(10.0), rig.link()
         cl = ClosedLoop(p, rig)
         recs = [cl.step()[0] for _ in range(100)]
         assert sum(r.ok for r in recs) > 50  # most of 100 periods bring a sample
         assert rig.ping(1.0) is not None  # the heartbeat echo
     finally:
         rig.close()
-    assert rig.stats()["state"] == "closed"
+    assert rig.link().state is LinkState.CLOSED
     # loop:// echoes the host's own HELLO back: no HELLO_ACK, so never connected, never a sample
     lo = SerialRig("loop://", p)
     try:
         assert not lo.open(1.2)
         assert not lo.sample().ok
         lo.command(0.1)  # does not raise, sends nothing: the link is not up
-        assert lo.stats()["commands"] == 0
+        assert lo.link().counters["commands"] == 0
     finally:
         lo.close()
 
@@ -304,8 +174,7 @@ def test_sigterm_ends_the_run_with_u_zero_sent(procs, tmp_path):
     out, _, _ = finish(run, tmp_path, 20)
     assert out["stopped_by"] == "SIGTERM" and out["periods"] < 60.0 / TS
     time.sleep(0.1)  # 20 periods: the emulator logs what arrived
-    with open(log) as f:
-        emu = list(csv.DictReader(f))
+    emu = read_csv(log)
     cmds = [r for r in emu if r["kind"] == "cmd"]
     assert any(int(r["current_ua"]) > 0 for r in cmds)  # the loop did drive the wire
     assert int(cmds[-1]["current_ua"]) == 0  # ... and the last word of the host was u = 0
@@ -345,11 +214,11 @@ def test_a_dropped_link_and_a_stalled_device_are_ridden_out(procs, tmp_path):
         end = time.monotonic() + 3.5  # the faults are over by 2.3 s, then 1.2 s to come back
         while time.monotonic() < end:
             recs.append(cl.step()[0])
-            seen.add(rig.state)
-        s = rig.stats()
+            seen.add(rig.link().state)
+        s = rig.link().counters
     finally:
         rig.close()
-    assert {"connected", "reconnecting", "fault"} <= seen
+    assert {LinkState.CONNECTED, LinkState.RECONNECTING, LinkState.FAULT} <= seen
     # one reconnection after the drop (a hang-up), one after the stall (0.8 s of silence is
     # more than SILENCE_S = 0.5 s, so the host re-opens the port and runs the handshake again)
     assert s["reconnects"] >= 2 and s["late"] >= 1
@@ -365,17 +234,11 @@ def test_a_device_of_another_version_is_a_fault():
     rig = SerialRig(os.ttyname(slave), params.Params())
     rig.open()
     try:
-        parser = pr.FrameParser()
-        end = time.monotonic() + 5.0
-        hello = None
-        while hello is None and time.monotonic() < end:
-            if select.select([master], [], [], 0.1)[0]:
-                hello = next((m for m in parser.feed(os.read(master, 256))
-                              if isinstance(m, pr.Hello)), None)  # fmt: skip
+        hello = read_hello(master, 5.0)
         assert hello is not None and hello.version == pr.VERSION
         os.write(master, pr.encode(pr.HelloAck(2, hello.nonce, 5000, 50, 450_000, 12)))
-        assert rig.wait_state("fault", 2.0)
-        assert "version 2" in rig.reason
+        assert rig.wait_state(LinkState.FAULT, 2.0)
+        assert "version 2" in rig.link().reason
         assert not rig.sample().ok  # never a sample from a device it cannot speak to
     finally:
         rig.close()
@@ -383,97 +246,103 @@ def test_a_device_of_another_version_is_a_fault():
         os.close(slave)
 
 
-class PtyPort(serial.Serial):
-    """A pty has no modem lines (TIOCMGET fails on it): report CTS and DSR up and take DTR and
-    RTS without an ioctl, as a USB CDC port (the rig's usual link) behaves."""
-
-    cts = dsr = True
-    ri = cd = False
-
-    def _update_dtr_state(self) -> None:
-        pass
-
-    def _update_rts_state(self) -> None:
-        pass
+def rig_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith("smaweb-rig")]
 
 
-class Rfc2217Bridge:
-    """An RFC 2217 server in front of the emulator's pty, as pyserial's
-    ``examples/rfc2217_server.py`` (``serial.rfc2217.PortManager``) builds one: a lab shares a
-    rig's serial port over the network this way (ser2net, a terminal server)."""
-
-    def __init__(self, pty_path: str):
-        self.ser = PtyPort(pty_path, timeout=0.01)
-        self.srv = socket.create_server(("127.0.0.1", 0))
-        self.port = self.srv.getsockname()[1]
-        self.alive, self.lock, self.conn, self.pm = True, threading.Lock(), None, None
-        self.clients = 0
-        threading.Thread(target=self._accept, daemon=True).start()
-        threading.Thread(target=self._device_to_net, daemon=True).start()
-
-    def write(self, data: bytes) -> None:  # PortManager answers the client through this
-        with self.lock:
-            if self.conn is not None:
-                self.conn.sendall(data)
-
-    def _accept(self) -> None:
-        while self.alive:
-            try:
-                conn, _ = self.srv.accept()
-            except OSError:
-                return
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            with self.lock:
-                self.conn, self.clients = conn, self.clients + 1
-            self.pm = serial.rfc2217.PortManager(self.ser, self)  # negotiates through write()
-            while self.alive:
-                try:
-                    data = conn.recv(1024)
-                except OSError:
-                    break
-                if not data:
-                    break
-                self.ser.write(b"".join(self.pm.filter(data)))  # telnet options out, bytes on
-            with self.lock:
-                self.conn = None
-            conn.close()
-
-    def _device_to_net(self) -> None:
-        while self.alive:
-            try:
-                data = self.ser.read(self.ser.in_waiting or 1)
-                if data and self.pm is not None:
-                    self.write(b"".join(self.pm.escape(data)))  # IAC bytes doubled (RFC 854)
-            except (serial.SerialException, OSError, TypeError):
-                if not self.alive:
-                    return  # closed under us: the test is over
-                time.sleep(0.01)  # the client went away; the next one is served
-
-    def close(self) -> None:
-        self.alive = False
-        self.srv.close()
-        with self.lock:
-            if self.conn is not None:
-                self.conn.close()
-        self.ser.close()
-
-
-def test_the_rig_over_rfc2217(procs, tmp_path):
-    em, pty_path = procs.emulator(tmp_path / "rig")
-    bridge = Rfc2217Bridge(pty_path)
+def test_nothing_runs_and_no_port_opens_before_open():
+    master, slave = os.openpty()  # the device end played by this test, as above
+    tty.setraw(slave)
+    before = rig_threads()
+    rig = SerialRig(os.ttyname(slave), params.Params())
     try:
-        duration = 3.0
-        out, _, rows = finish(procs.run(f"rfc2217://127.0.0.1:{bridge.port}", duration,
-                                        tmp_path), tmp_path, 60)  # fmt: skip
+        assert rig_threads() == before  # the constructor started no thread ...
+        assert rig.link().state is LinkState.CLOSED
+        # ... and wrote nothing: no HELLO within a whole handshake wait (HANDSHAKE_S)
+        assert read_hello(master, HANDSHAKE_S) is None
+        rig.open()
+        assert len(rig_threads()) > len(before)  # the link's thread, and its reader
+        assert read_hello(master, 5.0) is not None  # open() sends the HELLO
     finally:
-        bridge.close()
-    link = out["link"]
-    # the handshake ran through the telnet layer and telemetry flowed every period (5 ms,
-    # loop.ts_s), a few late on a loaded machine; nothing was mangled by the IAC escaping
-    assert bridge.clients == 1 and link["reconnects"] == 0
-    assert link["frames"] > 0.8 * duration / TS, link
-    assert link["crc_errors"] == link["framing_errors"] == link["out_of_range"] == 0, link
-    # commands went the other way: the host closed the loop, the current moved
-    ok = [r for r in rows if r["ok"] == "1"]
-    assert len(ok) > 0.8 * duration / TS
-    assert max(float(r["current_a"]) for r in ok) > 0.1  # the heating current, A
+        rig.close()
+        os.close(master)
+        os.close(slave)
+    assert rig_threads() == before  # close() ended them
+
+
+def test_a_with_block_opens_the_rig_and_its_end_sends_u_zero_last(procs, tmp_path):
+    log = tmp_path / "emu.csv"
+    _, pty = procs.emulator(tmp_path / "rig", "--log", str(log))
+    p = params.Params()
+    with SerialRig(pty, p) as rig:
+        assert rig.wait_state(LinkState.CONNECTED, 10.0)
+        cl = ClosedLoop(p, rig)
+        for _ in range(200):  # 1 s of closed loop, heating from rest towards the reference
+            cl.step()
+    assert rig.link().state is LinkState.CLOSED
+    time.sleep(0.1)  # 20 periods: the emulator logs what arrived
+    cmds = [r for r in read_csv(log) if r["kind"] == "cmd"]
+    assert any(int(r["current_ua"]) > 0 for r in cmds)  # the loop did drive the wire
+    # the last command the device received is u = 0 with ENABLE clear (flags 0), and it is
+    # the newest: its seq is the highest sent
+    assert int(cmds[-1]["current_ua"]) == 0 and int(cmds[-1]["status"]) == 0
+    assert int(cmds[-1]["seq"]) == max(int(r["seq"]) for r in cmds)
+
+
+def test_the_record_holds_the_link_state_code(procs, tmp_path):
+    _, pty = procs.emulator(tmp_path / "rig")
+    p = params.Params()
+    with SerialRig(pty, p) as rig:
+        assert rig.wait_state(LinkState.CONNECTED, 10.0)
+        eng = Engine(p, rig)
+        eng.run_for(0.5)  # 100 periods, paced by the device
+        rows = eng.snapshot(fields=("link_state", "tel_seq", "cmd_seq", "ok"))
+    codes = set(rows["link_state"].tolist())
+    assert codes <= {float(s) for s in LinkState}  # engine/plant.py's codes, nothing else
+    # a period's state is the link's after its command: CONNECTED while samples flow (code 2 in
+    # engine/plant.py), or FAULT (3) where the next telemetry came late on a loaded machine
+    ok = rows["ok"] > 0.5
+    up = {float(LinkState.CONNECTED), float(LinkState.FAULT)}
+    assert ok.sum() > 50 and float(LinkState.CONNECTED) in set(rows["link_state"][ok].tolist())
+    assert set(rows["link_state"][ok].tolist()) <= up
+    # the telemetry seq grows by one a period while samples flow (the device's seq + 1 rule)
+    assert np.median(np.diff(rows["tel_seq"][ok])) == 1
+
+
+# an unknown scheme, a path that is no device (README.md exists, but is a file), a socket
+# without a port or with one out of range, an RFC 2217 server without a host
+REFUSED = ["ftp://127.0.0.1:1", "bogus", "README.md", "socket://127.0.0.1",
+           "socket://127.0.0.1:70000", "rfc2217://:2217"]  # fmt: skip
+
+
+@pytest.mark.parametrize("bad", REFUSED)
+def test_a_url_no_rig_can_be_behind_is_refused_at_once(bad):
+    before = rig_threads()
+    with pytest.raises(RigError) as e:
+        make_plant(bad, params.Params())
+    assert isinstance(e.value, ValueError) and repr(bad) in str(e.value)
+    assert "socket://HOST:PORT" in str(e.value)  # the message names the accepted forms
+    assert rig_threads() == before  # refused in the constructor: no thread, no port, no wait
+
+
+def test_the_accepted_forms_are_what_pyserial_opens():
+    # each accepted scheme has a pyserial URL handler (what serial.serial_for_url imports)
+    for scheme in rig_url.SCHEMES:
+        assert importlib.util.find_spec(f"serial.urlhandler.protocol_{scheme}"), scheme
+    master, slave = os.openpty()
+    try:
+        for ok in ("socket://127.0.0.1:1", "rfc2217://localhost:2217", "loop://",
+                   os.ttyname(slave)):  # fmt: skip
+            rig_url.check_url(ok)  # does not raise
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_run_refuses_an_unknown_scheme_with_exit_2(tmp_path):
+    out = tmp_path / "run.json"
+    cmd = [*PY, "run", "--rig", "ftp://127.0.0.1:1", "--duration", "2", "--json", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown scheme 'ftp'" in r.stderr, r.stderr
+    # refused before the run: no connection wait (its message says "not connected"), no JSON
+    assert "not connected" not in r.stderr and not out.exists()

@@ -29,6 +29,7 @@ from ..engine.reference import period_s
 from ..engine.telemetry import INDEX, RingBuffer
 from ..plants import make_plant
 from ..recording.recorder import Recorder
+from ..rig.url import RigError
 
 ENGINE_KEYS = ("steps", "overruns", "skipped", "late_p50_s", "late_p99_s", "compute_p99_s",
                "error")  # fmt: skip
@@ -184,7 +185,11 @@ def say(run: dict) -> None:
 def main(args, params: Params) -> int:
     stop = Stop()
     stop.install()
-    plant = make_plant(args.rig, params)
+    try:
+        plant = make_plant(args.rig, params)
+    except RigError as e:  # a URL no rig can be behind: refused before any work
+        print(f"smaweb run: {e}", file=sys.stderr)
+        return 2
     n = max(1, round(args.duration / params.loop.ts_s))
     t0 = time.monotonic()
     link = None
