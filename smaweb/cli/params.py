@@ -5,10 +5,18 @@ from __future__ import annotations
 from ..engine import params as params_mod
 
 
+def lines(p: params_mod.Params) -> list[str]:
+    """The table as text: key, value, unit, allowed range, meaning; each column as wide as its
+    widest cell."""
+    rows = [(name, repr(v) if isinstance(v, str) else str(v).lower() if isinstance(v, bool)
+             else params_mod.number(v), unit, allowed, doc)
+            for name, v, unit, allowed, doc in params_mod.table(p)]  # fmt: skip
+    head = ("key", "value", "unit", "allowed", "meaning")
+    widths = [max(len(r[j]) for r in [head, *rows]) for j in range(4)]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[4]
+            for r in [head, *rows]]  # fmt: skip
+
+
 def main(args, p: params_mod.Params) -> int:
-    rows = params_mod.table(p)
-    w = max(len(r[0]) for r in rows)
-    for name, value, unit, allowed, doc in rows:
-        shown = f"{value!r}" if isinstance(value, str) else f"{value}"
-        print(f"{name:<{w}}  {shown:<12} {unit:<14} {allowed:<22} {doc}")
+    print("\n".join(lines(p)))
     return 0

@@ -207,14 +207,25 @@ def spec(name: str) -> dict[str, Any]:
     return dict(_section_fields(section)[k].metadata)
 
 
+def number(x) -> str:
+    """A bound or a value as people write it: ``2147483647``, ``0.005``, ``1e-06`` -> ``1e-6``,
+    ``1e9`` (integers in full, other numbers to 6 significant digits, short exponents)."""
+    if isinstance(x, int):
+        return str(x)
+    if x == int(x) and abs(x) < 1e6:
+        return str(int(x))
+    mant, e, exp = f"{x:.6g}".partition("e")
+    return mant + (f"e{int(exp)}" if e else "")
+
+
 def describe_range(f: dataclasses.Field) -> str:
     m = f.metadata
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     if isinstance(f.default, bool):
         return "true or false"
-    lo = "-inf" if m["lo"] is None else f"{m['lo']:g}"
-    hi = "inf" if m["hi"] is None else f"{m['hi']:g}"
+    lo = "-inf" if m["lo"] is None else number(m["lo"])
+    hi = "inf" if m["hi"] is None else number(m["hi"])
     return f"{'(' if m['lo_open'] else '['}{lo}, {hi}]"
 
 
