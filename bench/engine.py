@@ -5,7 +5,10 @@ Prints, measured side by side in one run (medians, the machine is shared and noi
    and of one tick of the Engine (the step plus its telemetry row), on a fake clock;
 2. `smaweb experiment all` as a multiple of real time on two worker processes;
 3. the same closed loop written the straightforward way (scipy's solve_ivp for the plant and the
-   reference model each step, filterpy for the filter), as a ratio to ours.
+   reference model each step, filterpy for the filter), as a ratio to ours;
+4. the lateness of a bare sleep loop (``time.sleep`` to absolute deadlines, nothing computed)
+   at 2, 1, 0.5 and 0.2 ms: with the Engine tick, what bounds ``loop.ts_s`` below
+   (docs/parameters.md).
 """
 
 from __future__ import annotations
@@ -48,6 +51,20 @@ def engine_tick_us(p, batches: int = 15, per: int = 400) -> float:
         eng.run_for(per * p.loop.ts_s)
         costs.append((time.perf_counter() - t0) / per * 1e6)
     return statistics.median(costs)
+
+
+def sleep_lateness_us(period_s: float, seconds: float = 2.0) -> tuple[float, float]:
+    """p50 and p99 lateness (wake-up minus deadline) of a loop that only sleeps to absolute
+    deadlines ``k * period_s``, as the engine thread does between steps."""
+    late = []
+    t0 = time.perf_counter()
+    for k in range(1, round(seconds / period_s) + 1):
+        delay = t0 + k * period_s - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        late.append(time.perf_counter() - (t0 + k * period_s))
+    late.sort()
+    return 1e6 * late[len(late) // 2], 1e6 * late[int(0.99 * (len(late) - 1))]
 
 
 def solve_ivp_advance(s: plant.WireState, u: float, dt: float, w: sma.Wire) -> plant.WireState:
@@ -103,6 +120,11 @@ def main() -> None:
     print(f"straightforward step (solve_ivp x2 + filterpy), median:      {naive:8.1f} us")
     print(f"  ratio straightforward / ours (filterpy):     {naive / ours_kf:8.1f}x")
     print(f"  ratio straightforward / ours (steady gain):  {naive / ours_ss:8.1f}x")
+    for period in (0.002, 0.001, 0.0005, 0.0002):
+        p50, p99 = sleep_lateness_us(period)
+        print(f"bare sleep loop at {1e3 * period:g} ms: lateness p50 {p50:7.1f} us, "
+              f"p99 {p99:7.1f} us; p99 + Engine tick = {(p99 + tick) / (1e6 * period):.2f} "
+              "periods")  # fmt: skip
     t0 = time.perf_counter()
     result, _ = jobs.run_experiments(["table1", "table2", "table3"], p, workers=2)
     wall = time.perf_counter() - t0

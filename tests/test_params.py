@@ -55,7 +55,7 @@ def test_set_and_config_apply_in_order(tmp_path):
         ("plnt.load_kg=1", ["plnt.load_kg", "unknown section"]),
         ("plant.load_kg=-0.2", ["plant.load_kg", "-0.2", "(0, 2]"]),
         ("plant.load_kg=heavy", ["plant.load_kg", "heavy", "wrong type"]),
-        ("loop.ts_s=0", ["loop.ts_s", "0", "(0, 1]"]),
+        ("loop.ts_s=0", ["loop.ts_s", "0", "[0.001, 1]"]),  # the 1 ms floor (params.py)
         ("nominal.mf_c=70", ["nominal.mf_c", "70", "nominal.ms_c"]),
         ("controller.k1=100000", ["controller.k1", "Hurwitz"]),
         ("estimator.measurement=velocity", ["estimator.measurement", "'full'", "'position'"]),

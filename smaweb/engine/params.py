@@ -136,7 +136,9 @@ class Reference:
 class Loop:
     """Sampling and scheduling."""
 
-    ts_s: float = key(0.005, "s", 0, 1.0, "sample time Ts", lo_open=True)
+    # 1 ms floor: an Engine tick costs a median 0.3-0.5 ms and a sleep wakes 0.1 ms late
+    # (bench/engine.py, docs/parameters.md); below it no period holds a step and its wake-up
+    ts_s: float = key(0.005, "s", 0.001, 1.0, "sample time Ts (1 ms or more)")
     speed: float = key(1.0, "x real time", 0.25, 10, "simulation speed in the live loop")
     seed: int = key(0, "1", 0, 2**31 - 1, "random seed of the sensor noise")
 
