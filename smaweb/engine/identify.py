@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 from . import modelsim, sma
 from .excitation import PHASE_DYNAMIC, PHASE_STATIC, ExcitationRecord
 from .excitation import segments as excite_segments
-from .params import Nominal, Params
+from .params import Nominal, Params, spec
 
 
 class IdentificationError(ValueError):
@@ -50,6 +50,7 @@ UNITS = {"As": "degC", "Af": "degC", "Ms": "degC", "Mf": "degC", "hc": "W/(m^2 K
 STATIC, DYNAMIC = ("As", "Af", "Ms", "Mf", "hc"), ("cp", "c", "I")
 Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 REL_STEP = 1e-6  # forward-difference step on the scaled parameters theta = value / start
+MIN_VALID = 10  # valid position samples a phase needs at least (read_excitation's 10 samples)
 
 
 def with_fit(n: Nominal, values: dict[str, float]) -> Nominal:
@@ -220,6 +221,37 @@ def rescaled(n: Nominal, k: float) -> Nominal:
     )  # fmt: skip
 
 
+def check_record(rec: ExcitationRecord, p: Params) -> None:
+    """Refuse data no wire of the parameters can produce, naming the line (sample k is on line
+    k + 2 of the CSV): u = i^2 outside [0, the highest current cap the parameters allow], a
+    position farther than the wire's whole length l_wire (``nominal.wire_length_m``, 340 mm,
+    paper Sec. IV) from rest, or a phase without enough valid positions to fit."""
+    u_hi = spec("controller.u_max")["hi"]  # 4 A^2: a 2 A cap, the highest the range allows
+    bad = np.flatnonzero(~((rec.u >= 0) & (rec.u <= u_hi)))
+    if bad.size:
+        k = int(bad[0])
+        raise IdentificationError(f"line {k + 2}: u_a2 = {float(rec.u[k])!r} A^2 is outside [0, "
+                                  f"{u_hi:g}] (i^2 under the highest current cap "
+                                  "controller.u_max allows)")  # fmt: skip
+    l_wire = p.nominal.wire_length_m
+    bad = np.flatnonzero(np.abs(rec.position) > l_wire)  # NaN (not valid) compares False
+    if bad.size:
+        k = int(bad[0])
+        x = float(rec.position[k])
+        raise IdentificationError(f"line {k + 2}: position_m = {x!r} m is not a "
+                                  f"position a {1e3 * l_wire:g} mm wire can have "
+                                  "(nominal.wire_length_m)")  # fmt: skip
+    valid = np.isfinite(rec.position)
+    for mask, what in zip(phase_masks(rec, p), ("phase 1 (triangle)", "phase 2 (sines)"),
+                          strict=True):  # fmt: skip
+        n = int((mask & valid).sum())
+        if mask.any() and n < MIN_VALID:
+            raise IdentificationError(
+                f"{what}: {n} valid position samples of {int(mask.sum())}"
+                f" (NaN or ok = 0); at least {MIN_VALID} are needed"
+            )
+
+
 def identify(rec: ExcitationRecord, p: Params, *, rounds: int = 6, tol: float = 1e-5,
              log=_quiet) -> Identification:  # fmt: skip
     """The paper's two phases with hc held at its start value (see the module docstring).
@@ -230,6 +262,7 @@ def identify(rec: ExcitationRecord, p: Params, *, rounds: int = 6, tol: float = 
     relative, at most ``rounds`` times.
     """
     n_sub = p.plant.substeps
+    check_record(rec, p)
     m1, m2 = phase_masks(rec, p)
     if not m1.any() or not m2.any():
         raise IdentificationError("the recording needs both the triangle (phase 1) and the sines")

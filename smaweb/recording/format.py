@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import importlib.metadata
+import io
 import math
 from pathlib import Path
 
@@ -71,6 +72,13 @@ def read_columns(f, name, need, optional=()) -> dict[str, np.ndarray]:
     """Columns ``need`` (all required) and those of ``optional`` present, as float arrays, from
     the CSV text stream ``f`` (``name`` for messages). RecordingError names the bad line."""
     reader = csv.reader(f)
+    try:
+        return _read_rows(reader, name, need, optional)
+    except csv.Error as e:  # a NUL byte, an unclosed quote
+        raise RecordingError(f"{name}, line {reader.line_num}: not CSV ({e})") from None
+
+
+def _read_rows(reader, name, need, optional) -> dict[str, np.ndarray]:
     header = next(reader, None)
     if not header:
         raise RecordingError(f"{name}, line 1: empty file, expected a CSV header")
@@ -92,24 +100,49 @@ def read_columns(f, name, need, optional=()) -> dict[str, np.ndarray]:
     return {c: np.asarray(v, dtype=float) for c, v in data.items()}
 
 
-def open_text(path):
-    """The file opened for reading; RecordingError if it cannot be."""
+def decode(data: bytes, name) -> io.StringIO:
+    """``data`` as UTF-8 text to read; RecordingError names the line of the first bad byte."""
     try:
-        return open(path, newline="")
+        return io.StringIO(data.decode("utf-8"), newline=None)
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise RecordingError(f"{name}, line {line}: not UTF-8 text (a binary file?)") from None
+
+
+def open_text(path) -> io.StringIO:
+    """The file's text; RecordingError if it cannot be read or is not text (a folder, a binary
+    file: the line of the first byte that is not UTF-8)."""
+    try:
+        data = Path(path).read_bytes()
+    except IsADirectoryError:
+        raise RecordingError(f"{path}: is a folder, not a recording") from None
     except OSError as e:
         raise RecordingError(f"{path}: cannot open ({e.strerror})") from None
+    return decode(data, path)
+
+
+def first_not_finite(a: dict[str, np.ndarray], cols, path) -> None:
+    """RecordingError naming the first line where one of ``cols`` is NaN or infinite (sample k
+    is on line k + 2: the header is line 1 and every writer here puts one sample per line)."""
+    for c in cols:
+        bad = np.flatnonzero(~np.isfinite(a[c])) if c in a else ()
+        if len(bad):
+            raise RecordingError(f"{path}, line {int(bad[0]) + 2}: {c} = {float(a[c][bad[0]])!r} "
+                                 "is not a finite number")  # fmt: skip
 
 
 def read_excitation(path: str | Path) -> ExcitationRecord:
     """Read an excite CSV (or any recording with time_s, u_a2 and position_m).
 
-    A malformed or truncated file raises RecordingError naming the line.
+    A malformed or truncated file raises RecordingError naming the line; so does a time, a
+    current or a band that is not finite (a position may be NaN: a sample that was not valid).
     """
     with open_text(path) as f:
         a = read_columns(f, path, ["time_s", "u_a2", "position_m"], ("band_hz", "phase", "ok"))
     t = a["time_s"]
     if t.size < 10:
         raise RecordingError(f"{path}: only {t.size} samples")
+    first_not_finite(a, ("time_s", "u_a2", "band_hz", "phase", "ok"), path)
     dt_ = np.diff(t)
     ts = float(np.median(dt_))
     bad = np.flatnonzero(np.abs(dt_ - ts) > 0.5 * ts)

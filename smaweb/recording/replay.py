@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..engine import metrics
-from .format import RecordingError, open_text, read_columns
+from .format import RecordingError, decode, open_text, read_columns
 
 NEED = ("time_s", "reference_m", "position_m")
 OPTIONAL = ("u_a2", "model_temperature_c", "true_temperature_c", "f3_m_s3", "ok", "controller")
@@ -36,14 +35,8 @@ def read(source, name: str | None = None) -> Replay:
     A malformed or truncated file raises RecordingError naming the line.
     """
     if isinstance(source, bytes):
-        try:
-            text = source.decode("utf-8")
-        except UnicodeDecodeError as e:
-            line = source[: e.start].count(b"\n") + 1
-            raise RecordingError(f"{name}, line {line}: not UTF-8 text") from None
-        return _parse(io.StringIO(text, newline=None), name or "upload")
-    with open_text(source) as f:
-        return _parse(f, name or str(source))
+        return _parse(decode(source, name or "upload"), name or "upload")
+    return _parse(open_text(source), name or str(source))
 
 
 def _parse(f, name: str) -> Replay:
@@ -54,5 +47,7 @@ def _parse(f, name: str) -> Replay:
     back = np.flatnonzero(~(np.diff(t) > 0))
     if back.size:
         line = int(back[0]) + 3  # header is line 1, sample k is line k + 2
-        raise RecordingError(f"{name}, line {line}: time_s does not increase ({t[back[0] + 1]!r})")
+        raise RecordingError(
+            f"{name}, line {line}: time_s does not increase ({float(t[back[0] + 1])!r})"
+        )
     return Replay(name, cols)
