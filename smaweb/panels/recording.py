@@ -1,11 +1,15 @@
 """Recording panel: Record / Stop, the file being written, and Download for the clicking browser.
 
 ``session`` is the server's ``recorder.Session`` (duck-typed: ``start_named(name)``, ``stop()``,
-``status()``, ``files()``); the callbacks queue its calls on the panels' worker thread.
+``status()``, ``files()``); the callbacks queue its calls on the panels' worker thread. A name
+that exists is refused with a notification to that browser (nothing is overwritten); a
+recording that ends by itself (a full disk) is shown as stopped, with a notification to every
+browser.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .common import Context
@@ -18,12 +22,18 @@ class RecordingPanel:
     button: object
     status_md: object
     download: object
+    notify: Callable[..., None]  # the Context's notify(event, title, body)
+    failures_shown: int = 0
 
     def update(self, status: dict) -> None:
         """Show the state (publisher thread, about 5 Hz)."""
+        failed = status.get("failed")
         if status["recording"]:
             text = (f"**recording** `{status['path']}`  \n{status['samples']} samples, "
                     f"{status['seconds']:.1f} s")  # fmt: skip
+        elif failed:
+            text = (f"**recording stopped**: {failed['reason']}  \n`{failed['path']}` keeps "
+                    f"{failed['samples']} samples")  # fmt: skip
         elif status["path"]:
             text = f"last recording: `{status['path']}`"
         else:
@@ -34,25 +44,34 @@ class RecordingPanel:
         if self.button.label != label:
             self.button.label = label
         self.download.disabled = status["path"] is None
+        if status.get("failures", 0) > self.failures_shown:
+            self.failures_shown = status["failures"]
+            body = (f"{failed['reason']}. {failed['path']} keeps the {failed['samples']} samples "
+                    "written before." if failed else "see the Recording folder")  # fmt: skip
+            self.notify(None, "Recording stopped", body)
 
 
 def build(ctx: Context, worker: Worker, session) -> RecordingPanel:
     gui = ctx.server.gui
     with gui.add_folder("Recording"):
-        hint = "in the recordings folder; empty: smaweb-<date>-<time>.csv"
+        hint = "in the recordings folder; empty: a new smaweb-<date>-<time>.csv; never overwritten"
         name = gui.add_text("File name", initial_value="", hint=hint)
         button = gui.add_button("Record", icon="player-record", color="red")
         status_md = gui.add_markdown("not recording")
         download = gui.add_button("Download recording", icon="download", disabled=True,
                                   hint="the CSV and its JSON sidecar, to this browser")  # fmt: skip
-    panel = RecordingPanel(name, button, status_md, download)
+    panel = RecordingPanel(name, button, status_md, download, ctx.notify,
+                           session.status().get("failures", 0))  # fmt: skip
 
     def toggle(event) -> None:
         if session.status()["recording"]:
             path = session.stop()
             ctx.notify(event, "Recording saved", str(path), color="green")
         else:
-            session.start_named(name.value)
+            try:
+                session.start_named(name.value)
+            except ValueError as e:  # the session's refusals (RecordingError) name the file
+                ctx.notify(event, "Not recording", str(e))
         panel.update(session.status())
 
     def send(event) -> None:
