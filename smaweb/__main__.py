@@ -2,7 +2,8 @@
 
 Argument parsing only: each subcommand lives in ``smaweb/cli/`` and is imported when it runs.
 Every command takes ``--config FILE`` and ``--set section.key=value``; a refused value prints
-one line naming the key, the value and the allowed range, exit status 2.
+one line naming the key, the value and the allowed range, exit status 2. So does every other
+refused input (``cli/checks.py``), before any work starts.
 """
 
 from __future__ import annotations
@@ -11,15 +12,24 @@ import argparse
 import importlib
 import sys
 
-from .cli import config
+from .cli import checks, config
 from .engine import params as params_mod
 
 
 def add_param_options(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--config", metavar="FILE", help="TOML file of parameters")
+    ap.add_argument(
+        "--config",
+        metavar="FILE",
+        help="TOML file of parameters, one [section] per group (smaweb params)",
+    )
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a parameter, e.g. plant.load_kg=0.65")  # fmt: skip
-    ap.add_argument("--seed", type=int, default=None, help="random seed (loop.seed)")
+                    help="override a parameter, e.g. plant.load_kg=0.65 (repeatable)")  # fmt: skip
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed of the sensor noise (the same as --set loop.seed=N)",
+    )
 
 
 def build_params(args) -> params_mod.Params:
@@ -48,28 +58,47 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(func=lazy(".cli.params"))
 
     p = sub.add_parser("experiment", help="the paper's experiments, faster than real time")
-    p.add_argument("name", choices=("table1", "table2", "table3", "track", "all"))
-    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
-    p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("name", choices=("table1", "table2", "table3", "track", "all"),
+                   help="Table 1, 2 or 3 of the paper, the frequency-by-load sweep, or all three "
+                   "tables")  # fmt: skip
+    p.add_argument("--json", metavar="PATH", help="also write the results to PATH as JSON")
+    p.add_argument("--plot", metavar="DIR",
+                   help="write PNG figures like the paper's into the folder DIR")  # fmt: skip
+    p.add_argument("--workers", type=checks.workers, default=2, metavar="N",
+                   help="worker processes, 1 or more (default 2)")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.experiment"))
 
     p = sub.add_parser("serve", help="the live dashboard in the browser")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1, this machine only; any other "
+                   "lets whoever reaches it drive the actuator)")  # fmt: skip
+    p.add_argument("--port", type=checks.port, default=8080,
+                   help="TCP port, 1-65535, or 0 for any free one (default 8080)")  # fmt: skip
     p.add_argument("--rig", default="sim", metavar="URL", help="serial URL of a rig, or sim")
-    p.add_argument("--record", metavar="PATH", help="record every sample to a CSV file")
+    p.add_argument(
+        "--record",
+        metavar="PATH",
+        help="record every sample to the new CSV file PATH (never overwritten)",
+    )
     p.add_argument("--replay", action="append", default=[], metavar="PATH",
                    help="show a recording in the Replay tab (up to two)")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.serve"))
 
     p = sub.add_parser("run", help="headless closed loop through the real-time engine")
-    p.add_argument("--rig", default="sim", metavar="URL")
-    p.add_argument("--duration", type=float, required=True, metavar="S")
-    p.add_argument("--json", metavar="PATH")
-    p.add_argument("--record", metavar="PATH")
+    p.add_argument("--rig", default="sim", metavar="URL",
+                   help="serial URL of a rig (e.g. /dev/ttyUSB0, socket://host:port), or sim "
+                   "(default)")  # fmt: skip
+    p.add_argument("--duration", type=checks.seconds, required=True, metavar="S",
+                   help="seconds to run; the first reference period is warm-up, so measuring "
+                   "takes more than one period (40 s at the default 1/20 Hz)")  # fmt: skip
+    p.add_argument("--json", metavar="PATH", help="also write the summary to PATH as JSON")
+    p.add_argument(
+        "--record",
+        metavar="PATH",
+        help="record every sample to the new CSV file PATH (never overwritten)",
+    )
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.run"))
 
@@ -88,16 +117,30 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(func=lazy(".cli.emulator"))
 
     p = sub.add_parser("excite", help="play the identification input (Fig. 4) and record it")
-    p.add_argument("--rig", default="sim", metavar="URL")
-    p.add_argument("--plant", choices=("default", "nominal"), default="default")
-    p.add_argument("--out", required=True, metavar="PATH")
+    p.add_argument("--rig", default="sim", metavar="URL",
+                   help="serial URL of the rig to excite, or sim (default)")  # fmt: skip
+    p.add_argument("--plant", choices=("default", "nominal"), default="default",
+                   help="on sim: the simulated plant with its mismatch (default) or the nominal "
+                   "model itself")  # fmt: skip
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="the new CSV file to write (and its .json sidecar); never overwritten",
+    )
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.excite"))
 
     p = sub.add_parser("identify", help="fit the nominal model to a recording, as the paper does")
-    p.add_argument("recording", metavar="RECORDING.csv")
-    p.add_argument("--json", metavar="PATH")
-    p.add_argument("--toml", metavar="PATH")
+    p.add_argument("recording", metavar="RECORDING.csv",
+                   help="a recording of smaweb excite (time_s, u_a2, position_m)")  # fmt: skip
+    p.add_argument(
+        "--json",
+        metavar="PATH",
+        help="write the identified values and their 95 %% intervals as JSON",
+    )
+    p.add_argument("--toml", metavar="PATH",
+                   help="write the identified model as a [nominal] table for --config")  # fmt: skip
     add_param_options(p)
     p.set_defaults(func=lazy(".cli.identify"))
     return ap
@@ -107,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except params_mod.ParamError as e:
+    except (params_mod.ParamError, checks.UsageError) as e:
         print(f"smaweb: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

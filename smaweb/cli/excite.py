@@ -20,6 +20,7 @@ from ..engine.excitation import check, peak_model_temperature, segments, signal
 from ..engine.params import Params, to_dict
 from ..plants import make_plant
 from ..recording.format import sidecar_path, software_version
+from . import checks
 
 COLUMNS = ("time_s", "u_a2", "position_m", "current_a", "band_hz", "phase", "ok")
 TRUE_COLUMNS = ("true_position_m", "true_temperature_c", "true_xi")
@@ -69,6 +70,7 @@ def write_sidecar(path: Path, p: Params, *, source: str, start: str, rows: int, 
 
 
 def main(args, p: Params) -> int:
+    checks.new_recording(args.out, "--out")
     check(p)
     T_peak = peak_model_temperature(p)
     if T_peak > p.controller.cutoff_c:
@@ -82,9 +84,10 @@ def main(args, p: Params) -> int:
     wall = time.perf_counter()
     try:
         if not plant.open(CONNECT_S):
-            print(f"smaweb excite: {args.rig}: not connected within {CONNECT_S:g} s",
-                  file=sys.stderr)  # fmt: skip
-        with open(args.out, "w", newline="") as f:
+            print(f"smaweb excite: rig {args.rig} did not answer within {CONNECT_S:g} s "
+                  f"({plant.link().reason}); nothing played, u = 0", file=sys.stderr)  # fmt: skip
+            return 1
+        with open(args.out, "x", newline="") as f:  # "x": never over a file made meanwhile
             rows = play(plant, p, f)
         columns = COLUMNS + (TRUE_COLUMNS if plant.truth() is not None else ())
     finally:

@@ -9,9 +9,14 @@ from pathlib import Path
 from .. import jobs
 from ..engine import experiments
 from ..engine.params import Params
+from . import checks
 
 
 def main(args, p: Params) -> int:
+    if args.json:  # before the runs: a path that cannot be written would lose their result
+        checks.writable(args.json, "--json")
+    if args.plot:
+        checks.folder(args.plot, "--plot")
     names = ["table1", "table2", "table3"] if args.name == "all" else [args.name]
     t0 = time.perf_counter()
     result, traces = jobs.run_experiments(names, p, args.workers)

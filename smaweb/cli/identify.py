@@ -9,18 +9,37 @@ from pathlib import Path
 
 from ..engine import identify
 from ..engine.params import Params
-from ..recording.format import RecordingError, read_excitation
+from ..recording.format import RecordingError, read_excitation, sidecar_path
+from . import checks
+
+
+def check_outputs(args) -> None:
+    """--json and --toml writable, apart, and neither the recording nor its sidecar."""
+    outputs = {o: checks.writable(v, o) if v else None
+               for o, v in (("--json", args.json), ("--toml", args.toml))}  # fmt: skip
+    inputs = {"the recording": Path(args.recording),
+              "the recording's sidecar": sidecar_path(args.recording)}  # fmt: skip
+    checks.distinct(outputs, inputs)
 
 
 def main(args, p: Params) -> int:
+    check_outputs(args)
     wall = time.perf_counter()
     try:
         rec = read_excitation(args.recording)
-        print(f"smaweb identify {args.recording}: {rec.n} samples at {1e3 * rec.ts:g} ms, "
-              f"{rec.n * rec.ts:.0f} s; start: the nominal model of the parameters")  # fmt: skip
-        res = identify.identify(rec, p, log=lambda line: print(line, flush=True))
-    except (RecordingError, identify.IdentificationError) as e:
+        identify.check_record(rec, p)
+    except RecordingError as e:  # the message names the file
         print(f"smaweb identify: {e}", file=sys.stderr)
+        return 2
+    except identify.IdentificationError as e:
+        print(f"smaweb identify: {args.recording}, {e}", file=sys.stderr)
+        return 2
+    print(f"smaweb identify {args.recording}: {rec.n} samples at {1e3 * rec.ts:g} ms, "
+          f"{rec.n * rec.ts:.0f} s; start: the nominal model of the parameters")  # fmt: skip
+    try:
+        res = identify.identify(rec, p, log=lambda line: print(line, flush=True))
+    except identify.IdentificationError as e:
+        print(f"smaweb identify: {args.recording}, {e}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - wall
     print("\n".join(identify.report_lines(res)) + f"; {wall:.1f} s")

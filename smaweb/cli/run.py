@@ -7,7 +7,13 @@ close command u = 0.
 
 The result has the row fields of ``smaweb experiment track`` for the controller that ran (the
 other's are null), the first reference period discarded as warm-up, plus the link statistics
-and every fault episode with the time it took to reach the safe state u = 0.
+and every fault episode with the time it took to reach the safe state u = 0. A run shorter
+than warm-up plus one period says so at the start (stderr) and in ``note``.
+
+Every input is checked before anything starts (``checks.py``: exit status 2). Exit status 1: the
+rig did not answer within ``CONNECT_S`` (nothing run), or the run ended but its recording (the
+summary's ``recording.end_reason``) or the ``--json`` file failed; the summary is printed and,
+if it can be, written all the same.
 """
 
 from __future__ import annotations
@@ -28,11 +34,14 @@ from ..engine.plant import LinkState
 from ..engine.reference import period_s
 from ..engine.telemetry import INDEX, RingBuffer
 from ..plants import make_plant
+from ..recording.format import RecordingError
 from ..recording.recorder import Recorder
+from . import checks
 
 ENGINE_KEYS = ("steps", "overruns", "skipped", "late_p50_s", "late_p99_s", "compute_p99_s",
                "error")  # fmt: skip
-CONNECT_S = 5.0  # how long to wait for the rig's first handshake before running in safe state
+CONNECT_S = 5.0  # how long the rig may take to answer the first handshake
+MAX_PERIODS = 10_000_000  # each period's KEPT columns stay in memory: 9 x 8 bytes, 720 MB at most
 KEPT = ("t", "r", "y", "u", "ok", "saturated", "compensated", "wall", "link_state")
 
 
@@ -181,20 +190,75 @@ def say(run: dict) -> None:
               f"u = 0 within {worst} period(s) each", file=sys.stderr)  # fmt: skip
 
 
+def check(args, p: Params) -> None:
+    """The duration and the output files, before anything starts (UsageError: exit 2)."""
+    ts, n = p.loop.ts_s, round(args.duration / p.loop.ts_s)
+    if n < 1:
+        raise checks.UsageError(f"--duration {args.duration:g}: shorter than one period "
+                                f"(loop.ts_s = {ts:g} s)")  # fmt: skip
+    if n > MAX_PERIODS:
+        raise checks.UsageError(f"--duration {args.duration:g}: {n} periods; at most "
+                                f"{MAX_PERIODS} ({MAX_PERIODS * ts:g} s at loop.ts_s = {ts:g} s),"
+                                " each is kept in memory for the summary")  # fmt: skip
+    outputs = checks.new_recording(args.record, "--record") if args.record else {}
+    outputs["--json"] = checks.writable(args.json, "--json") if args.json else None
+    checks.distinct(outputs)
+
+
+def warmup_note(duration: float, p: Params) -> str | None:
+    """What a run too short to measure a full period after the warm-up measures, or None."""
+    warm = period_s(p.reference)
+    if duration >= 2 * warm:
+        return None
+    head = (f"the first reference period ({warm:g} s at {p.reference.frequency_hz:g} Hz) is "
+            f"warm-up and not measured, so a {duration:g} s run")  # fmt: skip
+    what = ("measures nothing (Err_track null)" if duration <= warm else
+            f"measures {duration - warm:g} s, part of one period")  # fmt: skip
+    return f"{head} {what}; run {2 * warm:g} s or more to measure one full period"
+
+
+def record_summary(rec: Recorder) -> dict:
+    return {"path": str(rec.path), "sidecar": str(rec.sidecar), "samples": rec.samples,
+            "end_reason": rec.reason}  # fmt: skip
+
+
+def on_record_stop(rec: Recorder) -> None:  # the writer thread, the moment it stops
+    print(f"smaweb run: recording stopped: {rec.reason}; {rec.path} keeps {rec.samples} "
+          "samples; the run goes on", file=sys.stderr, flush=True)  # fmt: skip
+
+
+def write_json(path: str, text: str) -> str | None:
+    """Write the summary to ``path``; None, or why it could not be written."""
+    try:
+        with open(path, "w") as f:
+            f.write(text + "\n")
+    except OSError as e:
+        return f"--json {path}: cannot be written ({e.strerror})"
+    return None
+
+
 def main(args, params: Params) -> int:
+    check(args, params)
+    note = warmup_note(args.duration, params)
+    if note:
+        print(f"smaweb run: note: {note}", file=sys.stderr, flush=True)
     stop = Stop()
     stop.install()
     plant = make_plant(args.rig, params)
-    n = max(1, round(args.duration / params.loop.ts_s))
+    n = round(args.duration / params.loop.ts_s)
     t0 = time.monotonic()
-    link = None
-    rec = None
+    link = rec = None
     try:
         if not plant.open(CONNECT_S):
-            print(f"smaweb run: rig {args.rig} not connected ({plant.link().reason}); running "
-                  "in the safe state until it is", file=sys.stderr)  # fmt: skip
+            print(f"smaweb run: rig {args.rig} did not answer within {CONNECT_S:g} s "
+                  f"({plant.link().reason}); nothing run, u = 0", file=sys.stderr)  # fmt: skip
+            return 1
         if args.record:  # written as the run goes, flushed every 0.25 s
-            rec = Recorder(args.record, params, source=args.rig)
+            try:
+                rec = Recorder(args.record, params, source=args.rig, on_stop=on_record_stop)
+            except RecordingError as e:
+                print(f"smaweb run: --record: {e}; nothing run", file=sys.stderr)
+                return 1
         cols, engine = run_engine(params, plant, n, stop, rec)
         link = plant.link()
     finally:
@@ -202,10 +266,15 @@ def main(args, params: Params) -> int:
         if rec is not None:
             rec.close()
     out = report(cols, params, args.rig, time.monotonic() - t0, stop, engine, link)
+    out["run"] |= {"warmup_s": period_s(params.reference), "note": note}
+    if rec is not None:
+        out["run"]["recording"] = record_summary(rec)
     say(out["run"])
     text = json.dumps(out, indent=1)
     print(text, flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            f.write(text + "\n")
-    return 0
+    failed = [f"recording stopped early: {rec.reason}"] if rec and rec.reason else []
+    if args.json and (why := write_json(args.json, text)):
+        failed.append(why)
+    for why in failed:
+        print(f"smaweb run: {why}", file=sys.stderr)
+    return 1 if failed else 0

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import errno
+import ipaddress
 import logging
+import os
 import signal
 import socket
 import sys
@@ -15,22 +18,46 @@ from ..plants import make_plant
 from ..recording import recorder, replay
 from ..recording.format import RecordingError
 from ..server import Dashboard
+from . import checks
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
-def port_in_use(host: str, port: int) -> bool:
-    """True if ``host:port`` cannot be bound (viser itself would silently try the next port)."""
-    if port == 0:
-        return False
+def bind_error(host: str, port: int) -> int | None:
+    """The errno of binding ``host:port`` as the server will, or None if it can be bound (viser
+    itself would silently try the next port)."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
         try:
             s.bind((host, port))
-        except OSError:
-            return True
-    return False
+        except OSError as e:
+            return e.errno or errno.EADDRNOTAVAIL
+    return None
+
+
+def check_address(host: str, port: int) -> None:
+    """``--host`` an address of this machine (or a name that resolves to one) and ``--port``
+    free on it; UsageError (exit 2) says which is wrong."""
+    if not host.strip():
+        raise checks.UsageError("--host '': empty; give an address (127.0.0.1: this machine "
+                                "only, the default; 0.0.0.0: every interface)")  # fmt: skip
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if all(c.isdigit() or c == "." for c in host):
+            raise checks.UsageError(f"--host {host}: not an IPv4 address (four numbers 0-255)"
+                                    ) from None  # fmt: skip
+        try:
+            socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except socket.gaierror as e:
+            raise checks.UsageError(f"--host {host}: cannot resolve it ({e.strerror})") from None
+    err = bind_error(host, port)
+    if err == errno.EADDRINUSE:
+        raise checks.UsageError(f"port {port} on {host} is in use; choose another with --port")
+    if err is not None:
+        raise checks.UsageError(f"--host {host}: cannot listen there ({os.strerror(err)}; "
+                                "is it an address of this machine?)")  # fmt: skip
 
 
 def read_replays(paths) -> list:
@@ -52,17 +79,21 @@ def stop_on_signals() -> threading.Event:
     return requested
 
 
+def say_stopped(path, reason: str) -> None:  # a recorder's writer thread
+    print(f"smaweb: recording {path} stopped: {reason}; the samples written before are kept",
+          file=sys.stderr, flush=True)  # fmt: skip
+
+
 def main(args, p: Params) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
     host, port = args.host, args.port
+    check_address(host, port)
+    if args.record:
+        checks.new_recording(args.record, "--record")
     if host not in LOCAL_HOSTS:
         print(f"smaweb: WARNING: serving on {host}: anyone who can reach this address can "
               "drive the actuator.", file=sys.stderr)  # fmt: skip
-    if port_in_use(host, port):
-        print(f"smaweb: port {port} on {host} is in use; choose another with --port",
-              file=sys.stderr)  # fmt: skip
-        return 2
     try:
         replays = read_replays(args.replay)
     except RecordingError as e:
@@ -73,14 +104,21 @@ def main(args, p: Params) -> int:
     plant.open()
     engine = Engine(p, plant)
     folder = Path(args.record).parent if args.record else Path("recordings")
-    session = recorder.Session(engine, args.rig, folder)
+    session = recorder.Session(engine, args.rig, folder, on_stop=say_stopped)
     if args.record:
-        session.start(args.record)  # before the engine starts: every sample is in the file
+        try:
+            session.start(args.record)  # before the engine starts: every sample is in the file
+        except RecordingError as e:
+            plant.close()
+            print(f"smaweb: --record: {e}", file=sys.stderr)
+            return 2
     dash = Dashboard(engine, host, port, session=session, work_dir=str(folder))
     for r in replays:
         dash.replay.add(r)
-    if port != 0 and dash.port != port:
+    if port != 0 and dash.port != port:  # taken between the check and viser's bind
         dash.close()
+        plant.close()
+        session.stop()
         print(f"smaweb: port {port} on {host} is in use; choose another with --port",
               file=sys.stderr)  # fmt: skip
         return 2
