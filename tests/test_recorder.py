@@ -163,3 +163,120 @@ def test_serve_replay_of_a_malformed_file_exits_2_naming_the_line(tmp_path):
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert f"{bad}, line 12:" in r.stderr and "truncated or malformed" in r.stderr, r.stderr
+
+
+# -- issue 11, item 4: recordings are never lost or overwritten -------------------------------
+def csv_lines_whole(path: Path) -> list[dict]:
+    """The rows of a recording, asserting the file ends in a whole line and each row is full."""
+    data = path.read_bytes()
+    assert data.endswith(b"\n")  # no half-written last line
+    rows = rows_of(path)
+    assert all(None not in r and None not in r.values() for r in rows)
+    return rows
+
+
+class FullDisk:
+    """Only where no tmpfs can be mounted: an injected ENOSPC once ``budget`` bytes went to the
+    file ``path`` (the write that crosses it is cut short, as a full disk does)."""
+
+    def __init__(self, monkeypatch, budget: int):
+        self.path, self.left, real = None, budget, os.write
+
+        def write(fd, data):
+            if self.path is None or not os.path.samestat(os.fstat(fd), os.stat(self.path)):
+                return real(fd, data)
+            if self.left <= 0:
+                raise OSError(28, os.strerror(28))  # ENOSPC
+            n = real(fd, bytes(data[: self.left]))
+            self.left -= n
+            return n
+
+        monkeypatch.setattr(recorder.os, "write", write)
+
+
+def test_a_full_disk_stops_the_recording_keeping_whole_lines(small_disk, tmp_path, monkeypatch):
+    folder = small_disk or tmp_path
+    inject = None if small_disk else FullDisk(monkeypatch, 60_000)  # see FullDisk
+    p = params.load()
+    eng = fake_clock_engine(p)
+    stopped = []
+    rec = recorder.Recorder(folder / "r.csv", p, source="sim", params_fn=lambda: eng.params,
+                            flush_s=0.01, on_stop=stopped.append)  # fmt: skip
+    if inject:
+        inject.path = rec.path
+    eng.add_listener(rec.put)
+    for _ in range(600):  # up to 600 s of loop time; 64 KiB holds about 130 rows of 500 bytes
+        eng.run_for(1.0)
+        if rec.finished.wait(0.02):
+            break
+    assert "No space left on device" in rec.reason
+    assert stopped == [rec]  # on_stop once, from the writer thread
+    eng.run_for(1.0)
+    assert rec._q.qsize() == 0  # stopped: nothing more is queued for it
+    rows = csv_lines_whole(rec.path)
+    assert 0 < len(rows) == rec.samples
+    t = [float(r["time_s"]) for r in rows]
+    assert all(abs(b - a - TS) < 1e-9 for a, b in zip(t, t[1:], strict=False))  # no hole
+    side = json.loads(rec.sidecar.read_text())
+    assert side["end_time"] and side["end_reason"] == rec.reason
+    assert side["samples"] == len(rows)
+    assert replay.read(rec.path).n == len(rows)  # readable as a recording, every row
+    rec.close()  # after the writer ended by itself: returns, changes nothing
+    assert rows_of(rec.path) == rows
+
+
+def test_smaweb_run_on_a_full_disk_writes_its_summary_and_exits_1(small_disk, tmp_path):
+    if small_disk is None:
+        pytest.skip("cannot mount a tmpfs here; the injected write error of the test above "
+                    "cannot reach a subprocess")  # fmt: skip
+    csv_path, out = small_disk / "r.csv", tmp_path / "run.json"
+    cmd = [sys.executable, "-m", "smaweb", "run", "--duration", "3", "--record", str(csv_path),
+           "--json", str(out)]  # fmt: skip
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr  # run's status when the recording failed (cli/run.py)
+    assert "recording stopped: writing" in r.stderr and "No space left on device" in r.stderr
+    run = json.loads(out.read_text())["run"]
+    assert run["periods"] == 600  # the run went on to its end: 3 s at 5 ms
+    rows = csv_lines_whole(csv_path)
+    assert run["recording"]["samples"] == len(rows) > 0
+    assert "No space left on device" in run["recording"]["end_reason"]
+    side = json.loads(format.sidecar_path(csv_path).read_text())
+    assert side["end_time"] and side["end_reason"] == run["recording"]["end_reason"]
+
+
+def test_the_queue_is_bounded_and_a_writer_behind_ends_the_recording(tmp_path):
+    p = params.load()
+    eng = fake_clock_engine(p)
+    rec = recorder.Recorder(tmp_path / "r.csv", p, source="sim", flush_s=3600.0)  # never drains
+    eng.add_listener(rec.put)
+    eng.run_for(recorder.QUEUE_S + 1.0)
+    limit = round(recorder.QUEUE_S / TS)  # 10 s of rows at 5 ms: 2000
+    assert rec._q.qsize() == limit and "behind" in rec.reason
+    rec.close()  # the writer writes what was queued, whole, and notes why it ended
+    assert len(csv_lines_whole(rec.path)) == limit
+    side = json.loads(rec.sidecar.read_text())
+    assert side["samples"] == limit and side["end_reason"] == rec.reason
+
+
+def test_no_recording_overwrites_a_file(tmp_path):
+    p = params.load()
+    eng = fake_clock_engine(p)
+    session = recorder.Session(eng, "sim", tmp_path)
+    a = session.start_named("")  # an empty name: a new name from the date and time
+    session.stop()
+    b = session.start_named("")  # the same second: another new name, not a
+    session.stop()
+    assert a != b and a.exists() and b.exists()
+    keep = tmp_path / "keep.csv"
+    keep.write_text("time_s\n0\n")
+    with pytest.raises(recorder.RecordingExists, match="keep.csv exists; choose another name"):
+        session.start_named("keep")
+    with pytest.raises(recorder.RecordingExists):
+        recorder.Recorder(keep, p, source="sim")
+    assert keep.read_text() == "time_s\n0\n" and not (tmp_path / "keep.json").exists()
+    (tmp_path / "other.json").write_text("{}")  # a sidecar without its CSV
+    with pytest.raises(recorder.RecordingExists, match="the sidecar of other.csv"):
+        session.start_named("other")
+    assert (tmp_path / "other.json").read_text() == "{}"
+    assert not (tmp_path / "other.csv").exists()  # the failed start removed its new CSV
+    assert session.status()["recording"] is False

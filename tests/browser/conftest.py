@@ -29,12 +29,10 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.browser)
 
 
-@pytest.fixture(scope="session")
-def server_url():
-    """``smaweb serve --port 0`` (the OS picks a free port); the address it prints."""
-    cmd = [sys.executable, "-m", "smaweb", "serve", "--port", "0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
+def launch_serve(*args: str, cwd=ROOT, stderr=subprocess.STDOUT) -> tuple[subprocess.Popen, str]:
+    """``smaweb serve --port 0 *args`` (the OS picks a free port) and the address it prints."""
+    cmd = [sys.executable, "-m", "smaweb", "serve", "--port", "0", *args]
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=stderr, text=True)
     url, seen = None, []
     t_end = time.monotonic() + WAIT_S
     while time.monotonic() < t_end and proc.poll() is None:
@@ -47,12 +45,22 @@ def server_url():
     if url is None:
         proc.kill()
         pytest.fail("smaweb serve did not print its address:\n" + "".join(seen))
-    yield url
+    return proc, url
+
+
+def stop_serve(proc: subprocess.Popen) -> None:
     proc.send_signal(signal.SIGTERM)  # like Ctrl-C: the server stops the engine (u = 0), exits
     try:
         proc.wait(15)
     except subprocess.TimeoutExpired:
         proc.kill()
+
+
+@pytest.fixture(scope="session")
+def server_url():
+    proc, url = launch_serve()
+    yield url
+    stop_serve(proc)
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,27 @@
+"""Fixtures shared by the tests: small file systems of their own (``disks.py``)."""
+
+from __future__ import annotations
+
+import pytest
+from disks import mount_tmpfs, unmount
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A folder on a 64 KiB tmpfs, or None where this process may not mount one."""
+    where = tmp_path / "small-disk"
+    if not mount_tmpfs(where, "size=64k,mode=0755"):
+        yield None
+        return
+    yield where
+    unmount(where)
+
+
+@pytest.fixture
+def read_only_disk(tmp_path):
+    """A folder on a read-only tmpfs (writes fail with EROFS, even for root)."""
+    where = tmp_path / "read-only"
+    if not mount_tmpfs(where, "ro,size=64k"):
+        pytest.skip("cannot mount a tmpfs here (needs root or CAP_SYS_ADMIN)")
+    yield where
+    unmount(where)
