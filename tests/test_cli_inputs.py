@@ -163,6 +163,7 @@ def spoil(col: int, value: str, at=None):
 IDENTIFY_BAD = {  # case: (edit, words); sample k is on line k + 2 (header on line 1)
     "NaN time": (spoil(0, "nan", 7), ["line 9: time_s = nan is not a finite number"]),
     "NaN current": (spoil(1, "nan", 5), ["line 7: u_a2 = nan is not a finite number"]),
+    # 4 A^2: the top of controller.u_max's range (a 2 A cap), the most any run can command
     "negative current": (spoil(1, "-0.5", 3), ["line 5: u_a2 = -0.5 A^2 is outside [0, 4]"]),
     "all NaN positions": (spoil(2, "nan"), ["phase 1 (triangle): 0 valid position samples"]),
     # 1e300 m: no position of the 340 mm wire (nominal.wire_length_m, paper Sec. IV)
