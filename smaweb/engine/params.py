@@ -136,7 +136,9 @@ class Reference:
 class Loop:
     """Sampling and scheduling."""
 
-    ts_s: float = key(0.005, "s", 0, 1.0, "sample time Ts", lo_open=True)
+    # 1 ms floor: an Engine tick costs a median 0.3-0.5 ms and a sleep wakes 0.1 ms late
+    # (bench/engine.py, docs/parameters.md); below it no period holds a step and its wake-up
+    ts_s: float = key(0.005, "s", 0.001, 1.0, "sample time Ts (1 ms or more)")
     speed: float = key(1.0, "x real time", 0.25, 10, "simulation speed in the live loop")
     seed: int = key(0, "1", 0, 2**31 - 1, "random seed of the sensor noise")
 
@@ -207,14 +209,25 @@ def spec(name: str) -> dict[str, Any]:
     return dict(_section_fields(section)[k].metadata)
 
 
+def number(x) -> str:
+    """A bound or a value as people write it: ``2147483647``, ``0.005``, ``1e-06`` -> ``1e-6``,
+    ``1e9`` (integers in full, other numbers to 6 significant digits, short exponents)."""
+    if isinstance(x, int):
+        return str(x)
+    if x == int(x) and abs(x) < 1e6:
+        return str(int(x))
+    mant, e, exp = f"{x:.6g}".partition("e")
+    return mant + (f"e{int(exp)}" if e else "")
+
+
 def describe_range(f: dataclasses.Field) -> str:
     m = f.metadata
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     if isinstance(f.default, bool):
         return "true or false"
-    lo = "-inf" if m["lo"] is None else f"{m['lo']:g}"
-    hi = "inf" if m["hi"] is None else f"{m['hi']:g}"
+    lo = "-inf" if m["lo"] is None else number(m["lo"])
+    hi = "inf" if m["hi"] is None else number(m["hi"])
     return f"{'(' if m['lo_open'] else '['}{lo}, {hi}]"
 
 
