@@ -4,8 +4,8 @@ Prints, measured side by side in one run (medians, the machine is shared and noi
 1. the median cost of one control step (plant, estimator, controller), filterpy and steady gain,
    of one period of the compiled batch loop (``engine/compiled.py``, its compile excluded), and
    of one tick of the Engine (the step plus its telemetry row), on a fake clock;
-2. `smaweb experiment all` as a multiple of real time on two worker processes, the tracking runs
-   compiled and by the Python step;
+2. `smaweb experiment all` as a multiple of real time on two worker processes, its runs (Table
+   1's open-loop runs and the tracking runs) compiled and by the Python step;
 3. the same closed loop written the straightforward way (scipy's solve_ivp for the plant and the
    reference model each step, filterpy for the filter), as a ratio to ours;
 4. the lateness of a bare sleep loop (``time.sleep`` to absolute deadlines, nothing computed)
@@ -230,11 +230,16 @@ def main() -> None:
         f"publisher snapshot, 30 s at 1 kHz: every field {every:.2f} ms, the {len(PUBLISHED)} "
         f"fields a frame reads {published:.2f} ms ({every / published:.1f}x less)"
     )
+    rounds: dict = {True: [], False: []}
+    for _ in range(3):  # interleaved, so a busy spell of the machine falls on both
+        for compiled_runs in rounds:
+            rounds[compiled_runs].append(experiment_all(p, compiled_runs))
     for label, compiled_runs in (("compiled", True), ("Python step", False)):
-        sim, wall = experiment_all(p, compiled_runs)
+        sim = rounds[compiled_runs][0][0]
+        wall = statistics.median(w for _, w in rounds[compiled_runs])
         print(
-            f"experiment all, tracking {label}: {sim:.0f} simulated s in {wall:.2f} s wall on "
-            f"2 workers: {sim / wall:.0f}x real time"
+            f"experiment all, runs {label}: {sim:.0f} simulated s in {wall:.2f} s wall on "
+            f"2 workers (median of 3): {sim / wall:.0f}x real time"
         )
 
 

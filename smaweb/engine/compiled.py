@@ -1,5 +1,5 @@
-"""The closed loop of a batch run, compiled: plant, active model and SFC, FB or AM-SFC in one
-numba loop over every step.
+"""The loop of a batch run, compiled: plant, active model and SFC, FB or AM-SFC (or Table 1's
+open-loop current) in one numba loop over every step, and the active model's predictions.
 
 What a batch run does each period (``ClosedLoop.step`` on a ``SimulatedPlant``, the steady
 gain, no STOP, every sample valid, the law's own u) costs some 60 us in Python, most of it the
@@ -51,6 +51,10 @@ ReferenceT = namedtuple("ReferenceT", [f.name for f in fields(Reference)])
 TWOPI = 2.0 * math.pi  # random.TWOPI
 
 COLUMNS = ("t", "r", "y", "u", "ok", "saturated", "floored", "held", "T_true", "T_est")
+# an open-loop run's log: the nominal model's d and state (x1, its branch), the prior's z1 before
+# the update, then the prior after the predict (Z_k+1|k, 4 or 6 states)
+LOG_COLUMNS = ("d_model", "z1_prior", "x1", "heating", "T_t", "xi_t")
+PRIOR_AT = len(LOG_COLUMNS)  # the log's column of the prior's z1
 
 
 @register_jitable
@@ -78,8 +82,12 @@ def _law(code, r, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_positi
     return linearize.command(v, x, ms.branch, m, u_max, gamma_min, from_position, imp)
 
 
-def _run(w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, B, K, out):
-    """The periods of a run into ``out`` (``COLUMNS``), compiled by ``kernel()``."""
+def _run(
+    w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, B, K, u_open, out, log
+):
+    """The periods of a run into ``out`` (``COLUMNS``), compiled by ``kernel()``. With ``u_open``
+    (one u per period; empty: the law's) the run is open loop, and ``log`` (``LOG_COLUMNS``, or
+    no rows) keeps what a prediction from each period needs (``studies/predict.py``)."""
     u_max, gamma_min, cutoff_c, bumpless_s, f3_gain, t_gain = limits
     feedforward, from_position, full = flags[0], flags[1], flags[2]
     nx, ny = A.shape[0], K.shape[1]
@@ -99,6 +107,7 @@ def _run(w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, 
             dt = dt if 0.5 * ts <= dt <= 4.0 * ts else ts
             ms = sma.advance(ms, u_last, dt, m, n_sub)
         t_last = t_s
+        z1_prior = x[0]
         y1 = h0 if n_hist > 0 else y  # Differencer
         y2 = h1 if n_hist > 1 else y1
         h0, h1, n_hist = y, y1, min(n_hist + 1, 2)
@@ -125,13 +134,18 @@ def _run(w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, 
         if not finite:
             fault = True
         forced = fault or cutoff
-        act = _law(
-            code, r, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, f3_gain
-        )
-        if was_forced and not forced:
-            b_offset = u_last - act.u
-        b_offset *= decay
-        u = act.u + b_offset
+        saturated, floored, held = False, False, False
+        if u_open.size > 0:  # ControlLaw.decide with u_open: the law is bypassed
+            u = u_open[i]
+        else:
+            act = _law(
+                code, r, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, f3_gain
+            )
+            if was_forced and not forced:
+                b_offset = u_last - act.u
+            b_offset *= decay
+            u = act.u + b_offset
+            saturated, floored, held = act.saturated, act.floored, act.held
         was_forced = forced
         if not math.isfinite(u):
             fault = True
@@ -148,8 +162,13 @@ def _run(w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, 
         x = A @ x + B * v  # (13) predict
         u_last = u
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = t_last, r[0], y, u
-        out[i, 4], out[i, 5], out[i, 6], out[i, 7] = 1.0, act.saturated, act.floored, act.held
+        out[i, 4], out[i, 5], out[i, 6], out[i, 7] = 1.0, saturated, floored, held
         out[i, 8], out[i, 9] = w.T_amb + ps.x1, T_est
+        if log.shape[0] > 0:  # predict.Log.add: the model state this period used, the prior
+            log[i, 0], log[i, 1], log[i, 2] = ms.d, z1_prior, ms.x1
+            log[i, 3], log[i, 4], log[i, 5] = ms.branch.heating, ms.branch.T_t, ms.branch.xi_t
+            for j in range(nx):
+                log[i, PRIOR_AT + j] = x[j]
 
 
 @register_jitable
@@ -179,6 +198,12 @@ def kernel():
 
 
 @functools.cache
+def predict_kernel():
+    """``_predict_z1`` compiled, as ``kernel``."""
+    return numba.njit(cache=True)(_predict_z1)
+
+
+@functools.cache
 def noise_kernel():
     """``_noise`` compiled, as ``kernel``."""
     return numba.njit(cache=True)(_noise)
@@ -195,6 +220,17 @@ def steady_filter(p: Estimator, ts: float, sigma_m: float):
 def tracking_columns(p: Params, n: int, f3_gain: float = 1.0) -> np.ndarray:
     """The (n, 10) columns ``COLUMNS`` of a batch tracking run of ``n`` steps under the law
     ``p`` selects, on the simulated plant of ``p`` from rest: ``TrackingRun``'s, compiled."""
+    return _columns(p, n, f3_gain, np.empty(0), 0)[0]
+
+
+def openloop_columns(p: Params, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An open-loop run of ``u.size`` steps under the input ``u`` (one u = i^2 per period; the
+    cut-off still holds), on the simulated plant of ``p`` from rest: the columns ``COLUMNS``
+    and the log (``LOG_COLUMNS``, then the prior) of Table 1's ``OpenLoopRun``, compiled."""
+    return _columns(p, u.size, 1.0, np.ascontiguousarray(u, dtype=float), u.size)
+
+
+def _columns(p: Params, n: int, f3_gain: float, u_open, log_rows: int):
     plant, ts = SimulatedPlant(p), p.loop.ts_s
     enc = plant.encoder
     A, B, K, full = steady_filter(p.estimator, ts, enc.sigma_m)
@@ -202,6 +238,7 @@ def tracking_columns(p: Params, n: int, f3_gain: float = 1.0) -> np.ndarray:
     uniforms = np.array([enc.rng.random() for _ in range(n + n % 2)] if enc.noise_m else [])
     c = p.controller
     out = np.empty((n, len(COLUMNS)))
+    log = np.empty((log_rows, len(LOG_COLUMNS) + A.shape[0]))
     kernel()(
         PhysWireT(*astuple(plant.wire)),
         plant.state,
@@ -228,6 +265,49 @@ def tracking_columns(p: Params, n: int, f3_gain: float = 1.0) -> np.ndarray:
         A,
         B,
         K,
+        u_open,
+        out,
+        log,
+    )
+    return out, log
+
+
+def _predict_z1(starts, H, log, u, A, B, m, from_position, ts, full, out):
+    """``predict._propagate`` from each start k of ``starts``: the prior Z_k+1|k of ``log``
+    propagated by (12) over the H - 1 periods to k + H, f held; its z1 into ``out``."""
+    nx = A.shape[0]
+    for s in range(starts.size):
+        k = starts[s]
+        x = log[k, PRIOR_AT : PRIOR_AT + nx].copy()
+        imp = linearize.Implicit(ts, x[4], x[5]) if full else linearize.Implicit(ts, 0.0, x[3])
+        for j in range(k + 1, k + H):
+            b = sma.Branch(log[j, 3] != 0.0, log[j, 4], log[j, 5])
+            v = linearize.model_input(u[j], (log[j, 2], x[0], x[1], x[2]), b, m, from_position, imp)
+            xn = np.empty(nx)
+            for i in range(nx):  # summed from the left, as the Python predictor's sum()
+                acc = 0.0
+                for q in range(nx):
+                    acc += A[i, q] * x[q]
+                xn[i] = acc + B[i] * v
+            x = xn
+        out[s] = x[0]
+
+
+def predicted_z1(p: Params, log: np.ndarray, u: np.ndarray, starts: np.ndarray, H: int):
+    """The active model's z1_{k+H|k} from each start k of an ``openloop_columns`` run's log."""
+    A, B, _, full = steady_filter(p.estimator, p.loop.ts_s, SimulatedPlant(p).encoder.sigma_m)
+    out = np.empty(starts.size)
+    predict_kernel()(
+        np.ascontiguousarray(starts, dtype=np.int64),
+        H,
+        log,
+        u,
+        A,
+        B,
+        WireT(*astuple(sma.nominal_wire(p.nominal))),
+        p.controller.phase_from == "position",
+        p.loop.ts_s,
+        full,
         out,
     )
     return out

@@ -50,6 +50,7 @@ class OpenLoopRun:
 
     p: Params
     frequency_hz: float
+    compiled: bool = True  # engine/compiled.py's loop; False: ClosedLoop.step, the checked path
 
     @property
     def cost_s(self) -> float:
@@ -58,15 +59,17 @@ class OpenLoopRun:
 
     def run(self) -> dict:
         p, f = self.p, self.frequency_hz
-        loop = ClosedLoop(p, SimulatedPlant(p), steady=True)
         n, warm = run_steps(p, f)
-        cols = np.empty((n, 4))
-        log = predict.Log(n)
-        for k in range(n):
-            u = sine_current(k * p.loop.ts_s, f, p)
-            rec, _ = loop.step(u_open=u)
-            cols[k] = rec.t, rec.y, rec.d_model, rec.z1_prior
-            log.add(k, u, loop)
+        u = np.array([sine_current(k * p.loop.ts_s, f, p) for k in range(n)])
+        if self.compiled:
+            out, log = compiled.openloop_columns(p, u)
+            cols = np.column_stack((out[:, 0], out[:, 2], log[:, 0], log[:, 1]))
+
+            def active(ks, H):
+                return compiled.predicted_z1(p, log, u, ks, H)
+
+        else:
+            cols, active = self.stepped(u)
         m = cols[warm:]
         out = {
             "frequency_hz": f,
@@ -74,7 +77,18 @@ class OpenLoopRun:
             "err_estm_mm": 1e3 * metrics.mean_abs_error(m[:, 3], m[:, 1]),  # (20)
             "trace": cols[::TRACE_EVERY].tolist(),
         }
-        return out | predict.errors(log, cols[:, 1], cols[:, 2], warm, loop)
+        return out | predict.errors(cols[:, 1], cols[:, 2], warm, p.loop.ts_s, active)
+
+    def stepped(self, u: np.ndarray):
+        """(t, y, d_model, z1_prior) columns and the active predictor by ``ClosedLoop.step``."""
+        loop = ClosedLoop(self.p, SimulatedPlant(self.p), steady=True)
+        cols = np.empty((u.size, 4))
+        log = predict.Log(u.size)
+        for k in range(u.size):
+            rec, _ = loop.step(u_open=float(u[k]))
+            cols[k] = rec.t, rec.y, rec.d_model, rec.z1_prior
+            log.add(k, u[k], loop)
+        return cols, predict.python_predictor(log, loop)
 
 
 @dataclass(frozen=True)
@@ -130,7 +144,7 @@ def conditions(
     (``compiled``: ``TrackingRun.compiled``)."""
     if name == "table1":
         check_openloop(p)
-        return [OpenLoopRun(p, f) for f in TABLE1_HZ]
+        return [OpenLoopRun(p, f, compiled) for f in TABLE1_HZ]
     if name == "table2":
         conds = [
             with_values(p, {"reference.frequency_hz": f, "plant.load_kg": 0.5}) for f in TABLE2_HZ

@@ -53,7 +53,7 @@ def run_experiments(
 ) -> tuple[dict, dict]:
     """Run the experiments ``names`` in one pool (:func:`run_runs`): (result for the JSON,
     traces). ``bound`` adds the physical bound (``studies/bound.py``) to every tracking
-    condition; ``compiled=False`` runs the tracking by ``ClosedLoop.step`` (the benchmark)."""
+    condition; ``compiled=False`` runs every run by ``ClosedLoop.step`` (the benchmark)."""
     runs = {name: experiments.conditions(name, p, compiled=compiled) for name in names}
     if bound:
         runs = {name: with_bounds(name, r) for name, r in runs.items()}

@@ -59,23 +59,32 @@ def _propagate(x: list, steps: range, log: Log, chain, w, from_position: bool) -
     return x[0]
 
 
-def errors(log: Log, y: np.ndarray, d_model: np.ndarray, warm: int, loop) -> dict:
-    """``horizon_s`` and ``err_pred_{model,active,hold,linear}_mm`` (lists, one per horizon)."""
+def python_predictor(log: Log, loop):
+    """``active(ks, H)`` for :func:`errors` by :func:`_propagate`: the checked path."""
     chain = (loop.am.A.tolist(), loop.am.B.tolist(), loop.ts)
     from_position = loop.params.controller.phase_from == "position"
-    out: dict = {"horizon_s": []} | {f"err_pred_{m}_mm": [] for m in PREDICTORS}
-    for h_s in HORIZONS_S:
-        H, stride = round(h_s / loop.ts), max(1, round(STRIDE_S[h_s] / loop.ts))
-        ks = np.arange(max(warm, H), y.size - H, stride)
-        active = np.array(
+
+    def active(ks: np.ndarray, H: int) -> np.ndarray:
+        return np.array(
             [
                 _propagate(log.prior[k], range(k + 1, k + H), log, chain, loop.wire, from_position)
                 for k in ks
             ]
         )
+
+    return active
+
+
+def errors(y: np.ndarray, d_model: np.ndarray, warm: int, ts: float, active) -> dict:
+    """``horizon_s`` and ``err_pred_{model,active,hold,linear}_mm`` (lists, one per horizon).
+    ``active(ks, H)`` is the active model's z1_{k+H|k} from each start k of ``ks``."""
+    out: dict = {"horizon_s": []} | {f"err_pred_{m}_mm": [] for m in PREDICTORS}
+    for h_s in HORIZONS_S:
+        H, stride = round(h_s / ts), max(1, round(STRIDE_S[h_s] / ts))
+        ks = np.arange(max(warm, H), y.size - H, stride)
         predicted = {
             "model": y[ks] + d_model[ks + H] - d_model[ks],
-            "active": active,
+            "active": active(ks, H),
             "hold": y[ks],
             "linear": 2.0 * y[ks] - y[ks - H],
         }

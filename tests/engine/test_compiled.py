@@ -16,6 +16,7 @@ import pytest
 
 from smaweb.engine import compiled, control, params
 from smaweb.engine.params import with_values
+from smaweb.studies import experiments, predict
 
 TOL = 1e-9  # issue 23: the compiled step against today's Python step
 STEPS = 8000  # 40 s: the warm-up and a period of 1/10 Hz, the heating and cooling branches
@@ -65,3 +66,27 @@ def test_the_comparison_sees_the_cancellation():
     wrong = compiled.tracking_columns(p, STEPS, f3_gain=-1.0)[:, u]
     right = compiled.stepped_columns(p, STEPS)[:, u]
     assert np.abs(wrong - right).max() > 1e-2
+
+
+def test_compiled_open_loop_and_its_predictions_are_the_python_step():
+    """Table 1's open-loop run (``OpenLoopRun``) compiled and by ``ClosedLoop.step``: its
+    columns and the active model's predictions at both horizons, to 1e-9 (issue 23)."""
+    p = params.load()
+    f = 1 / 15  # Table 1's fastest sine: 9000 steps, the wire heated and cooled three times
+    n, warm = experiments.run_steps(p, f)
+    u = np.array([experiments.sine_current(k * p.loop.ts_s, f, p) for k in range(n)])
+    out, log = compiled.openloop_columns(p, u)
+    fast = np.column_stack((out[:, 0], out[:, 2], log[:, 0], log[:, 1]))
+    checked, python_active = experiments.OpenLoopRun(p, f, compiled=False).stepped(u)
+    assert np.abs(fast - checked).max(axis=0).max() <= TOL
+    heating = log[:, compiled.LOG_COLUMNS.index("heating")]
+    assert heating.min() == 0.0 and heating.max() == 1.0  # both branches of (3) were run
+    for h_s in predict.HORIZONS_S:
+        H = round(h_s / p.loop.ts_s)
+        ks = np.arange(warm, n - H, 7)
+        fast_z1 = compiled.predicted_z1(p, log, u, ks, H)
+        assert np.abs(fast_z1 - python_active(ks, H)).max() <= TOL
+        # the tolerance tells predictions apart: the next start's differs by more than 1 um
+        assert (
+            np.abs(compiled.predicted_z1(p, log, u, ks + 1, H) - python_active(ks, H)).max() > 1e-6
+        )
