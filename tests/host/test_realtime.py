@@ -13,6 +13,7 @@ import os
 import re
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -196,7 +197,9 @@ def test_run_without_the_permission_still_runs_and_says_it_is_not_real_time():
 
 
 def serve_lines(prefix=()) -> str:
-    cmd = [*prefix, sys.executable, "-m", "smaweb", "serve", "--port", "0"]
+    # -X faulthandler: a server that does not stop is sent SIGABRT, and Python prints where
+    # each of its threads was (one run in some twenty did not exit within 30 s of SIGTERM)
+    cmd = [*prefix, sys.executable, "-X", "faulthandler", "-m", "smaweb", "serve", "--port", "0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines, t_end = [], time.monotonic() + 60
     try:
@@ -207,7 +210,14 @@ def serve_lines(prefix=()) -> str:
                 break
     finally:
         proc.terminate()
-        proc.communicate(timeout=30)
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            threads = proc.communicate(timeout=30)[0]
+            raise AssertionError(
+                f"smaweb serve did not stop on SIGTERM; its threads:\n{threads}"
+            ) from None
     return "".join(lines)
 
 
