@@ -106,7 +106,11 @@ PUBLISHED = tuple(
 # the readouts' Err_track (21): over the last ERR_PERIODS whole reference periods, each
 # controller's samples pooled over the live loop and the twin (metrics.err_track_by_controller)
 ERR_PERIODS = 2
-TRACKED = tuple("t r y ok controller twin_y twin_ok twin_controller".split())
+TRACKED = tuple("t r y ok controller saturated twin_y twin_ok twin_controller".split())
+# Where the compensation loses, the readouts say why when the current was at 0 or at the cap
+# for at least this share of the periods: every point of docs/design.md's sweep where AM-SFC
+# is more than 2 % above FB has FB saturated 57 % of the time or more
+SATURATED_LOSS_PCT = 50.0
 
 
 def err_lines(
@@ -157,6 +161,16 @@ def err_lines(
             buys = metrics.reduction_pct(errs["FB"], errs["AM-SFC"])
             words += f": the compensation buys **{buys:.1f} %**"
         lines.append(words)
+        if set(errs) == {"FB", "AM-SFC"} and buys < 0 and "saturated" in snap:
+            in_periods = (t >= t_from) & (t < t_to)
+            sat = metrics.share_pct(snap["saturated"], in_periods)
+            if sat >= SATURATED_LOSS_PCT:
+                lines.append(
+                    f"The current was at 0 or at the cap {sat:.0f} % of these periods (live): "
+                    "an estimated error cannot be cancelled through a saturated current. The "
+                    "reference outruns the wire there: it falls faster than the wire cools, "
+                    "or it goes below the cold wire's rest (docs/design.md, the sweep)"
+                )
         where = "the simulated plant (this is a rig)" if on_rig else "this plant, same noise"
         lines.append(f"twin: {b} on {where}")
     return lines

@@ -190,3 +190,34 @@ def test_the_readouts_lead_with_what_the_compensation_buys():
         "AM-SFC's Err_track is **0.50 times** FB's: the compensation buys **50.0 %**"
     )
     assert "Wire temperature: estimate 86 °C (true 85 °C)" in lines
+
+
+def test_where_the_compensation_loses_on_a_saturated_current_the_readouts_say_why():
+    """Issue 20: where AM-SFC is worse than FB and the current was saturated most of the time
+    (docs/design.md's sweep: every such point), the readouts say that no estimate can be
+    cancelled through it. AM-SFC 0.2 mm off, FB 0.1 mm off: the compensation buys
+    1 - 0.2/0.1 = -100 %; the current saturated in 60 % of the steps, then in 40 %, below
+    server.SATURATED_LOSS_PCT (50 %), where the line is not shown."""
+    from smaweb import server
+    from smaweb.engine import control
+
+    n = 400  # two whole periods of 1 s at 5 ms
+    t = np.arange(n + 1) * 0.005
+    snap = {
+        "t": t,
+        "r": np.full(n + 1, 6e-3),
+        "y": np.full(n + 1, 6.2e-3),
+        "ok": np.ones(n + 1),
+        "controller": np.full(n + 1, control.AMSFC),
+        "twin_y": np.full(n + 1, 6.1e-3),
+        "twin_ok": np.ones(n + 1),
+        "twin_controller": np.full(n + 1, control.FB),
+    }
+    for share, shown in ((0.6, True), (0.4, False)):
+        snap["saturated"] = (np.arange(n + 1) % 10 < 10 * share).astype(float)
+        lines = server.err_lines(snap, 1.0, on_rig=False)
+        assert lines[2].endswith("the compensation buys **-100.0 %**"), lines
+        why = [x for x in lines if x.startswith("The current was at 0 or at the cap")]
+        assert bool(why) == shown, lines
+        if shown:
+            assert f"{100 * share:.0f} % of these periods" in why[0]
