@@ -158,30 +158,38 @@ def test_a_stream_of_changes_does_not_drive_the_publisher_past_twice_its_rate(tm
         d.close()
 
 
+N_TWO_PERIODS = 400  # 2 s at 5 ms: two whole periods of 1 s
+
+
+def amsfc_against_fb(y_m: float, twin_y_m: float) -> dict:
+    """Two whole 1 s periods at r = 6 mm: the live loop's AM-SFC at y_m, the twin's FB at
+    twin_y_m, the current never saturated."""
+    from smaweb.engine import control
+
+    n = N_TWO_PERIODS + 1
+    return {
+        "t": np.arange(n) * 0.005,
+        "r": np.full(n, 6e-3),
+        "y": np.full(n, y_m),
+        "ok": np.ones(n),
+        "controller": np.full(n, control.AMSFC),
+        "twin_y": np.full(n, twin_y_m),
+        "twin_ok": np.ones(n),
+        "twin_controller": np.full(n, control.FB),
+        "saturated": np.zeros(n),
+    }
+
+
 def test_the_readouts_lead_with_what_the_compensation_buys():
     """Issues 19 and 21: the readouts lead with AM-SFC against FB over whole periods, the live
     loop's and the twin's, and what the compensation buys. Here the live loop runs AM-SFC 0.1
     mm off the reference and the twin FB 0.2 mm off, over two whole 1 s periods: 0.50 times,
     the compensation buys 1 - 0.1/0.2 = 50 %."""
     from smaweb import server
-    from smaweb.engine import control
 
-    n = 400  # 2 s at 5 ms: two whole periods of 1 s
-    t = np.arange(n + 1) * 0.005
-    snap = {
-        "t": t,
-        "r": np.full(n + 1, 6e-3),
-        "y": np.full(n + 1, 6.1e-3),
-        "ok": np.ones(n + 1),
-        "controller": np.full(n + 1, control.AMSFC),
-        "twin_y": np.full(n + 1, 6.2e-3),
-        "twin_ok": np.ones(n + 1),
-        "twin_controller": np.full(n + 1, control.FB),
-        "saturated": np.zeros(n + 1),
-        "u": np.full(n + 1, 0.1),
-        "T_est": np.full(n + 1, 86.0),
-        "T_true": np.full(n + 1, 85.0),
-    }
+    snap = amsfc_against_fb(6.1e-3, 6.2e-3)
+    n = N_TWO_PERIODS + 1
+    snap |= {"u": np.full(n, 0.1), "T_est": np.full(n, 86.0), "T_true": np.full(n, 85.0)}
     status = {"rate_hz": 200.0, "speed": 1.0, "t_s": 2.0, "twin": "FB"}
     lines = server.readouts(snap, snap, status, 30.0, 1.0).split("  \n")
     assert lines[0] == "**Err_track** (21), last 2 periods (2 s):"
@@ -199,22 +207,10 @@ def test_where_the_compensation_loses_on_a_saturated_current_the_readouts_say_wh
     1 - 0.2/0.1 = -100 %; the current saturated in 60 % of the steps, then in 40 %, below
     server.SATURATED_LOSS_PCT (50 %), where the line is not shown."""
     from smaweb import server
-    from smaweb.engine import control
 
-    n = 400  # two whole periods of 1 s at 5 ms
-    t = np.arange(n + 1) * 0.005
-    snap = {
-        "t": t,
-        "r": np.full(n + 1, 6e-3),
-        "y": np.full(n + 1, 6.2e-3),
-        "ok": np.ones(n + 1),
-        "controller": np.full(n + 1, control.AMSFC),
-        "twin_y": np.full(n + 1, 6.1e-3),
-        "twin_ok": np.ones(n + 1),
-        "twin_controller": np.full(n + 1, control.FB),
-    }
+    snap = amsfc_against_fb(6.2e-3, 6.1e-3)
     for share, shown in ((0.6, True), (0.4, False)):
-        snap["saturated"] = (np.arange(n + 1) % 10 < 10 * share).astype(float)
+        snap["saturated"] = (np.arange(N_TWO_PERIODS + 1) % 10 < 10 * share).astype(float)
         lines = server.err_lines(snap, 1.0, on_rig=False)
         assert lines[2].endswith("the compensation buys **-100.0 %**"), lines
         why = [x for x in lines if x.startswith("The current was at 0 or at the cap")]
