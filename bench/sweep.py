@@ -1,7 +1,9 @@
 """Sweep benchmark (issue 12): run `python bench/sweep.py`.
 
-Runs one small grid (3 loads x 2 frequencies, SFC, FB and AM-SFC at each point, one period
-after the warm-up: 18 runs, 540 simulated s) on a Dask LocalCluster of 1 and then 2 worker
+Runs one grid (10 loads x 3 frequencies, SFC, FB and AM-SFC at each point, the tables' three
+periods after the warm-up: 90 runs, 7200 simulated s; with the compiled step a grid this size
+is what it takes for the runs, not Dask's overhead per task, to set the rate) on a Dask
+LocalCluster of 1 and then 2 worker
 processes (twice each, interleaved, the best kept), the same code as `smaweb sweep`, and prints
 for each the throughput in simulated seconds per wall second (the cluster's start-up timed
 apart), the speedup of 2 workers over 1,
@@ -17,7 +19,7 @@ import time
 from smaweb.engine import params
 from smaweb.studies import sweep
 
-GRID = ["plant.load_kg=0.3,0.5,0.8", "reference.frequency_hz=1/10,1/20"]
+GRID = ["plant.load_kg=0.1:1.0:10", "reference.frequency_hz=1/10,1/20,1/30"]
 REPEAT = 2
 
 
@@ -40,12 +42,12 @@ def measure(workers: int, p, grid) -> dict:
 
 
 def main() -> None:
-    p = params.load(None, ["experiment.periods=1"])
+    p = params.load()
     grid = sweep.grid_of(GRID)
     load = os.getloadavg()[0]
     print(
         f"smaweb sweep benchmark: {' '.join('--grid ' + g for g in GRID)} "
-        f"--set experiment.periods=1; {os.cpu_count()} cores, load average {load:.1f}"
+        f"({os.cpu_count()} cores, load average {load:.1f})"
     )
     trials = [measure(w, p, grid) for _ in range(REPEAT) for w in (1, 2)]  # interleaved
     res = [max((t for t in trials if t["workers"] == w), key=lambda t: t["rate"]) for w in (1, 2)]
@@ -67,9 +69,9 @@ def main() -> None:
     per_worker = res[0]["rate"]
     print(
         f"10,000 points at 1/20 Hz, 3 periods, 3 controllers: {total:.3g} simulated s = "
-        f"{total / res[1]['rate'] / 3600:.1f} h here on 2 workers; at {per_worker:.0f} "
-        f"simulated s per wall s per worker, {total / per_worker / 64 / 3600:.1f} h on 64 "
-        f"workers, {total / per_worker / 256 / 60:.0f} min on 256 (linear, no start-up)"
+        f"{total / res[1]['rate'] / 60:.0f} min here on 2 workers; at {per_worker:.0f} "
+        f"simulated s per wall s per worker, {total / per_worker / 64:.0f} s on 64 "
+        f"workers, {total / per_worker / 256:.0f} s on 256 (linear, no start-up)"
     )
 
 

@@ -43,11 +43,11 @@ METRICS = (
     "t_est_low_k",
 )
 CONNECT_S = 5.0
-# a grid of more points runs only with --yes: 10,000 points at the tables' length take 3.7 h on
+# a grid of more points runs only with --yes: 10,000 points at the tables' length take 12 min on
 # 2 free cores (docs/tune-and-sweep.md, "A 10,000-point grid")
 MAX_POINTS = 10_000
 MAX_VALUES = 1_000_000  # values of one lo:hi:n range, --yes or not (n floats are made at once)
-SIM_S_PER_WALL_S = 98.0  # simulated s per wall s of one worker: bench/sweep.py, a light load
+SIM_S_PER_WALL_S = 2000.0  # simulated s per wall s of one worker: bench/sweep.py (2027), compiled
 
 
 class GridError(ValueError):

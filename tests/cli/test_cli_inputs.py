@@ -376,7 +376,7 @@ def test_a_sweep_above_the_points_bound_says_its_cost_and_needs_yes():
     ]
     r = cli("sweep", *grid)
     # 10^6 points x 3 controllers; a run lasts (1 + 3 periods) / f: sum of 4/f over the
-    # frequencies, times 1000 loads, times 3, at 98 simulated s per wall s (bench/sweep.py)
+    # frequencies, times 1000 loads, times 3, at 2000 simulated s per wall s (bench/sweep.py)
     sim = 3 * 1000 * sum(4 / f for f in np.linspace(1 / 30, 1 / 10, 1000))
     one_line(
         r,
