@@ -93,14 +93,15 @@ def test_closed_loop_through_the_firmware_matches_the_python_emulator(procs, tmp
         # periods the machine did not run in real time: a device pausing its world, a host's
         # sample coming late (each costs the wire a period of u = 0)
         lost[kind] = stop[kind](dev) + out[kind]["link"]["not_ok_samples"]
+        # Measured in 60 s runs: 9-24 lost periods moved Err_track within 6 % of the runs that
+        # lost none (0.111-0.120 mm for the emulator), 35 lost (0.29 %) moved it to 0.139 mm
+        # (+22 %). Beyond 0.25 % the condition is not the one simulated: the machine was not
+        # quiet, and the comparison would not be one; so the second run is not started
+        if lost[kind] > 0.0025 * periods:
+            pytest.skip(f"machine not quiet: periods lost {lost} of {periods:.0f}")
     err = {k: o["rows"][0]["err_amsfc_mm"] for k, o in out.items()}
     link = out["firmware"]["link"]
     print(f"Err_track AM-SFC: {err}, periods lost: {lost}")  # for the closing note (-s)
-    # Measured in 60 s runs: 9-24 lost periods moved Err_track within 6 % of the runs that lost
-    # none (0.111-0.120 mm for the emulator), 35 lost (0.29 %) moved it to 0.139 mm (+22 %).
-    # Beyond 0.25 % the condition is not the one simulated: the machine was not quiet.
-    if max(lost.values()) > 0.0025 * periods:
-        pytest.skip(f"machine not quiet: periods lost {lost} of {periods:.0f}")
     # the issue: "within 10 % of the Python emulator's Err_track on the same plant and seed"
     # (measured in 60 s runs: firmware 0.109-0.111 mm, emulator 0.111-0.120 mm, 2-9 % apart)
     assert abs(err["firmware"] - err["emulator"]) <= 0.10 * err["emulator"], (err, lost)
