@@ -161,7 +161,7 @@ def err_lines(
             buys = metrics.reduction_pct(errs["FB"], errs["AM-SFC"])
             words += f": the compensation buys **{buys:.1f} %**"
         lines.append(words)
-        if set(errs) == {"FB", "AM-SFC"} and buys < 0 and "saturated" in snap:
+        if set(errs) == {"FB", "AM-SFC"} and buys < 0:
             in_periods = (t >= t_from) & (t < t_to)
             sat = metrics.share_pct(snap["saturated"], in_periods)
             if sat >= SATURATED_LOSS_PCT:

@@ -37,7 +37,7 @@ from . import control, linearize, reference, sma, wire
 from .closedloop import ClosedLoop
 from .estimator import ActiveModel
 from .params import Estimator, Params, Reference
-from .plant import SimulatedPlant
+from .plant import Encoder, SimulatedPlant
 
 for _module in (sma, wire, linearize, reference):  # every numerical function these modules hold
     for _f in list(vars(_module).values()):
@@ -295,7 +295,8 @@ def _predict_z1(starts, H, log, u, A, B, m, from_position, ts, full, out):
 
 def predicted_z1(p: Params, log: np.ndarray, u: np.ndarray, starts: np.ndarray, H: int):
     """The active model's z1_{k+H|k} from each start k of an ``openloop_columns`` run's log."""
-    A, B, _, full = steady_filter(p.estimator, p.loop.ts_s, SimulatedPlant(p).encoder.sigma_m)
+    sigma_m = Encoder(p, p.loop.seed).sigma_m  # the encoder's alone: no plant to build
+    A, B, _, full = steady_filter(p.estimator, p.loop.ts_s, sigma_m)
     out = np.empty(starts.size)
     predict_kernel()(
         np.ascontiguousarray(starts, dtype=np.int64),

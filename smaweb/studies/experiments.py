@@ -141,7 +141,7 @@ def conditions(
     name: str, p: Params, f3_gain: float = 1.0, compiled: bool = True
 ) -> list[OpenLoopRun | TrackingRun]:
     """The runs of one experiment: SFC, FB and AM-SFC for each tracking condition
-    (``compiled``: ``TrackingRun.compiled``)."""
+    (``compiled``: ``OpenLoopRun.compiled``, ``TrackingRun.compiled``)."""
     if name == "table1":
         check_openloop(p)
         return [OpenLoopRun(p, f, compiled) for f in TABLE1_HZ]
