@@ -165,11 +165,19 @@ def err_lines(
             in_periods = (t >= t_from) & (t < t_to)
             sat = metrics.share_pct(snap["saturated"], in_periods)
             if sat >= SATURATED_LOSS_PCT:
+                valid = in_periods & (snap["ok"] > 0.5)
+                lag = metrics.lag_s(t, snap["r"], snap["y"], period_s, valid)
+                trails = (
+                    f"; the position {'trails' if lag >= 0 else 'leads'} it by {abs(lag):.1f} s,"
+                    f" {360 * abs(lag) / period_s:.0f}° of its period"
+                    if math.isfinite(lag)
+                    else ""
+                )
                 lines.append(
                     f"The current was at 0 or at the cap {sat:.0f} % of these periods (live): "
                     "an estimated error cannot be cancelled through a saturated current. The "
                     "reference outruns the wire there: it falls faster than the wire cools, "
-                    "or it goes below the cold wire's rest (docs/design.md, the sweep)"
+                    f"or it goes below the cold wire's rest{trails} (docs/design.md, the sweep)"
                 )
         where = "the simulated plant (this is a rig)" if on_rig else "this plant, same noise"
         lines.append(f"twin: {b} on {where}")

@@ -217,3 +217,27 @@ def test_where_the_compensation_loses_on_a_saturated_current_the_readouts_say_wh
         assert bool(why) == shown, lines
         if shown:
             assert f"{100 * share:.0f} % of these periods" in why[0]
+            assert "trails" not in why[0]  # a constant reference: no lag to speak of
+
+
+def test_where_the_compensation_loses_the_readouts_say_how_late_the_wire_is():
+    """Issue 20 (docs/design.md's sweep: at the worst point the position trails the reference
+    by a quarter period): the loss line gives the lag of the live position. r = 6 + 2 sin mm at
+    1 Hz; the live AM-SFC's y the same sine 0.3 s late, so 0.3 s and 360 x 0.3 = 108 degrees;
+    the twin's FB y still at 6 mm: Err_track (2/pi) |2 - 2 e^(-0.6 pi i)| = (2/pi) 4 sin(54°) =
+    2.060 mm against (2/pi) 2 = 1.273 mm, so the compensation loses; saturated in 60 % of the
+    steps. Early by 0.3 s instead, the line says it leads."""
+    from smaweb import server
+
+    snap = amsfc_against_fb(6e-3, 6e-3)
+    t = snap["t"]
+    snap["r"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * t)
+    snap["y"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * (t - 0.3))
+    snap["saturated"] = (np.arange(t.size) % 10 < 6).astype(float)
+    lines = server.err_lines(snap, 1.0, on_rig=False)
+    assert lines[1] == "**AM-SFC 2.060 mm (live)** · FB 1.273 mm (twin)", lines
+    why = [x for x in lines if x.startswith("The current was at 0 or at the cap")]
+    assert "; the position trails it by 0.3 s, 108° of its period (docs" in why[0], lines
+    snap["y"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * (t + 0.3))
+    why = [x for x in server.err_lines(snap, 1.0, on_rig=False) if x.startswith("The current")]
+    assert "; the position leads it by 0.3 s, 108° of its period (docs" in why[0]

@@ -58,6 +58,23 @@ def share_pct(flags, mask) -> float:
     return saturation_pct(np.asarray(flags, dtype=float)[mask] > 0.5)
 
 
+def lag_s(t, r, y, period_s: float, mask) -> float:
+    """How far the fundamental of ``y`` trails that of ``r`` (s, in [-period/2, period/2)),
+    both fitted by least squares as a sine of the period ``period_s`` plus a constant over the
+    masked samples; NaN where either has no swing at that period (under 1 um)."""
+    t, r, y = (np.asarray(a, dtype=float)[mask] for a in (t, r, y))
+    if t.size < 3:
+        return float("nan")
+    w = 2.0 * np.pi / period_s
+    X = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    (rs, rc), (ys, yc) = np.linalg.lstsq(X, np.column_stack([r, y]), rcond=None)[0][:2].T
+    if min(np.hypot(rs, rc), np.hypot(ys, yc)) < 1e-6:
+        return float("nan")
+    phase = np.angle(complex(rs, rc) / complex(ys, yc))  # r's phase less y's, (-pi, pi]
+    lag = phase / w
+    return float((lag + period_s / 2) % period_s - period_s / 2)
+
+
 def tracking_summary(c, t_from: float, controller=None) -> dict[str, float]:
     """Err_track (21) and the shares of steps saturated, on the gamma floor and in the
     temperature hold, over :func:`track_mask`'s samples of the columns ``c`` (``t``, ``y``,
