@@ -162,26 +162,32 @@ def err_lines(
             words += f": the compensation buys **{buys:.1f} %**"
         lines.append(words)
         if set(errs) == {"FB", "AM-SFC"} and buys < 0:
-            in_periods = (t >= t_from) & (t < t_to)
-            sat = metrics.share_pct(snap["saturated"], in_periods)
-            if sat >= SATURATED_LOSS_PCT:
-                valid = in_periods & (snap["ok"] > 0.5)
-                lag = metrics.lag_s(t, snap["r"], snap["y"], period_s, valid)
-                trails = (
-                    f"; the position {'trails' if lag >= 0 else 'leads'} it by {abs(lag):.1f} s,"
-                    f" {360 * abs(lag) / period_s:.0f}° of its period"
-                    if math.isfinite(lag)
-                    else ""
-                )
-                lines.append(
-                    f"The current was at 0 or at the cap {sat:.0f} % of these periods (live): "
-                    "an estimated error cannot be cancelled through a saturated current. The "
-                    "reference outruns the wire there: it falls faster than the wire cools, "
-                    f"or it goes below the cold wire's rest{trails} (docs/design.md, the sweep)"
-                )
+            lines += saturated_loss_lines(snap, (t >= t_from) & (t < t_to), period_s)
         where = "the simulated plant (this is a rig)" if on_rig else "this plant, same noise"
         lines.append(f"twin: {b} on {where}")
     return lines
+
+
+def saturated_loss_lines(snap: dict[str, np.ndarray], in_periods, period_s: float) -> list[str]:
+    """Why the compensation lost over the periods ``in_periods`` marks, when the live current
+    was at 0 or at the cap for at least ``SATURATED_LOSS_PCT`` of them (else no line): that
+    share and the live position's lag behind the reference (``metrics.lag_s``)."""
+    sat = metrics.share_pct(snap["saturated"], in_periods)
+    if not sat >= SATURATED_LOSS_PCT:
+        return []
+    t, valid = snap["t"], in_periods & (snap["ok"] > 0.5)
+    lag = metrics.lag_s(t, snap["r"], snap["y"], period_s, valid)
+    trails = ""
+    if math.isfinite(lag):
+        way = "trails" if lag >= 0 else "leads"
+        trails = f"; the position {way} it by {abs(lag):.1f} s, {360 * abs(lag) / period_s:.0f}°"
+        trails += " of its period"
+    return [
+        f"The current was at 0 or at the cap {sat:.0f} % of these periods (live): "
+        "an estimated error cannot be cancelled through a saturated current. The "
+        "reference outruns the wire there: it falls faster than the wire cools, "
+        f"or it goes below the cold wire's rest{trails} (docs/design.md, the sweep)"
+    ]
 
 
 def readouts(
