@@ -1,14 +1,13 @@
 """Sweep benchmark (issue 12): run `python bench/sweep.py`.
 
 Runs one grid (10 loads x 3 frequencies, SFC, FB and AM-SFC at each point, the tables' three
-periods after the warm-up: 90 runs, 7200 simulated s; with the compiled step a grid this size
-is what it takes for the runs, not Dask's overhead per task, to set the rate) on a Dask
-LocalCluster of 1 and then 2 worker
-processes (twice each, interleaved, the best kept), the same code as `smaweb sweep`, and prints
-for each the throughput in simulated seconds per wall second (the cluster's start-up timed
-apart), the speedup of 2 workers over 1,
-and what a 10,000-point grid at the tables' length would take at the measured rate. The
-machine is shared and noisy: the figures are one run's, not a bound.
+periods after the warm-up: 90 runs, 7200 simulated s; with the compiled step a grid this size is
+what it takes for the runs, not Dask's overhead per task, to set the rate) on a Dask
+LocalCluster of 1 and then 2 worker processes (twice each, interleaved, the best kept), the same
+code as `smaweb sweep`, and prints for each the throughput in simulated seconds per wall second
+(the cluster's start-up timed apart), the speedup of 2 workers over 1, and what a 10,000-point
+grid at the tables' length would take at the measured rate. The machine is shared and noisy: the
+figures are one run's, not a bound.
 """
 
 from __future__ import annotations
