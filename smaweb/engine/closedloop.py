@@ -11,6 +11,7 @@ import math
 from . import sma
 from .control import ControlLaw, Decision, NominalModel, TemperatureEstimate
 from .estimator import ActiveModel, Differencer
+from .learning import ReferenceLearning
 from .params import Params
 from .plant import Encoder, PlantInterface
 from .reference import reference
@@ -32,6 +33,7 @@ class ClosedLoop:
         self.ts = p.loop.ts_s
         self.law = ControlLaw(p.controller, self.ts, f3_gain=f3_gain)
         self.temperature = TemperatureEstimate(self.ts)
+        self.learning = ReferenceLearning(p.controller, p.reference, self.ts)
         self.stop = False
         self._build(p)
         self.reset(reset_plant=False)
@@ -47,6 +49,7 @@ class ClosedLoop:
         self.model = NominalModel(self.wire, self.params.plant.substeps)
         self.diff = Differencer(self.ts)
         self.law.reset()
+        self.learning.reset()
         self.temperature.reset()
         self.am.reset(self.model.state.d)
         self.t0: float | None = None
@@ -59,6 +62,7 @@ class ClosedLoop:
         """Take new parameters between steps, keeping every state that still means the same."""
         old, self.params = self.params, p
         self.law.retune(p.controller)
+        self.learning.configure(p.controller, p.reference)
         if p.nominal != old.nominal:
             self.wire = sma.nominal_wire(p.nominal)
             self.model.wire = self.wire
@@ -100,16 +104,19 @@ class ClosedLoop:
         self.am.update(Y)  # (13) update
         z = self.am.z  # the posterior Z_k|k: what FB and AM-SFC feed back
         r = reference(t, self.params.reference)
+        stop = self.stop or self.bad_run >= OUTAGE_PERIODS
+        c = self.learning.correct(t, r[0], y, ok and not stop)  # 0 unless controller.learn
+        r_law = (r[0] + c, r[1], r[2], r[3])
         T_est = self.temperature.update(self.model, z)
         dec = self.law.decide(
-            r,
+            r_law,
             self.model,
             z,
             self.am.f,
             T_est=T_est,
             u_open=u_open,
             skip=not ok,
-            stop=self.stop or self.bad_run >= OUTAGE_PERIODS,
+            stop=stop,
         )
         self.plant.command(dec.u)
         self.am.predict(dec.v)  # (13) predict with the input the model expects under u

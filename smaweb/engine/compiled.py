@@ -33,13 +33,19 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from . import control, linearize, reference, sma, wire
+from . import control, learning, linearize, reference, sma, wire
 from .closedloop import ClosedLoop
 from .estimator import ActiveModel
 from .params import Estimator, Params, Reference
 from .plant import Encoder, SimulatedPlant
 
-for _module in (sma, wire, linearize, reference):  # every numerical function these modules hold
+for _module in (
+    sma,
+    wire,
+    linearize,
+    reference,
+    learning,
+):  # every numerical function these modules hold
     for _f in list(vars(_module).values()):
         if isinstance(_f, types.FunctionType) and _f.__module__ == _module.__name__:
             register_jitable(_f)
@@ -83,7 +89,26 @@ def _law(code, r, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_positi
 
 
 def _run(
-    w, ps, m, ms, ts, n_sub, rp, noise, step_m, code, k, limits, flags, A, B, K, u_open, out, log
+    w,
+    ps,
+    m,
+    ms,
+    ts,
+    n_sub,
+    rp,
+    noise,
+    step_m,
+    code,
+    k,
+    limits,
+    flags,
+    A,
+    B,
+    K,
+    u_open,
+    out,
+    log,
+    lp,
 ):
     """The periods of a run into ``out`` (``COLUMNS``), compiled by ``kernel()``. With ``u_open``
     (one u per period; empty: the law's) the run is open loop, and ``log`` (``LOG_COLUMNS``, or
@@ -98,6 +123,9 @@ def _run(
     excess, t_offset = 0.0, 0.0  # TemperatureEstimate
     b_offset, was_forced, fault = 0.0, False, False  # ControlLaw
     decay = math.exp(-ts / bumpless_s) if bumpless_s > 0 else 0.0
+    n_learn, lead_n, half_w = int(lp[0]), int(lp[1]), int(lp[2])  # ReferenceLearning
+    corr, nxt, k_last = np.zeros(max(n_learn, 1)), np.zeros(max(n_learn, 1)), -1
+    wrapped = False
     for i in range(out.shape[0]):
         y = ps.d + noise[i]  # Encoder.read
         if step_m != 0.0:
@@ -119,6 +147,16 @@ def _run(
         z = (x[0], x[1], x[2])
         f = (x[3], x[4], x[5]) if full else (0.0, 0.0, x[3])
         r = reference.reference(t_s - 0.0, rp)  # the time since the first sample
+        r_law = r
+        if n_learn > 0:  # ReferenceLearning.correct, every sample valid and no STOP
+            kl = learning.slot(t_s - 0.0, rp.frequency_hz, n_learn)
+            if kl < k_last:
+                learning.end_period(corr, nxt, half_w, lp[4], lp[5])
+                wrapped = True
+            k_last = kl
+            if wrapped:
+                learning.record(nxt, kl, lead_n, lp[3], r[0] - y)
+            r_law = (r[0] + corr[kl], r[1], r[2], r[3])
         T_model = m.T_amb + ms.x1  # TemperatureEstimate.update
         xi_h = sma.xi_holding(z[0], z[1], z[2], m)
         if 0.0 < xi_h < 1.0:
@@ -139,7 +177,19 @@ def _run(
             u = u_open[i]
         else:
             act = _law(
-                code, r, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, f3_gain
+                code,
+                r_law,
+                ms,
+                m,
+                z,
+                f,
+                k,
+                ts,
+                u_max,
+                gamma_min,
+                feedforward,
+                from_position,
+                f3_gain,
             )
             if was_forced and not forced:
                 b_offset = u_last - act.u
@@ -268,8 +318,17 @@ def _columns(p: Params, n: int, f3_gain: float, u_open, log_rows: int):
         u_open,
         out,
         log,
+        _learning(c, p.reference, ts),
     )
     return out, log
+
+
+def _learning(c, ref, ts: float) -> np.ndarray:
+    """``ReferenceLearning``'s constants for ``_run``: (slots, lead, half width, gain, leak,
+    cap); no slots when ``controller.learn`` is off."""
+    n = learning.slots(ref, ts) if c.learn else 0
+    lead, half = round(c.learn_lead_s / ts), round(0.5 * c.learn_smooth_s / ts)
+    return np.array([n, lead, half, c.learn_gain, c.learn_leak, c.learn_max_mm * 1e-3])
 
 
 def _predict_z1(starts, H, log, u, A, B, m, from_position, ts, full, out):

@@ -156,6 +156,13 @@ class Controller:
     gamma_min: float = key(5.7, "m/(s^3 A^2)", 0, 1e6, "floor on gamma", lo_open=True)
     cutoff_c: float = key(150.0, "degC", 0, 400, "model-temperature cut-off (u = 0 above)")
     bumpless_s: float = key(0.3, "s", 0, 10, "time constant of the switch-over transfer")
+    # iterative learning of the reference (engine/learning.py, docs/design.md)
+    learn: bool = key(False, "bool", doc="learn a correction of the reference over its periods")
+    learn_gain: float = key(0.5, "1", 0, 2, "share of a period's error added to the correction")
+    learn_lead_s: float = key(1.0, "s", 0, 10, "the error learned this much ahead of its slot")
+    learn_smooth_s: float = key(1.0, "s", 0, 10, "moving average over the correction's period")
+    learn_leak: float = key(0.99, "1", 0, 1, "share of the correction kept each period")
+    learn_max_mm: float = key(3.0, "mm", 0, 50, "limit on the correction")
 
 
 @dataclass(frozen=True)
@@ -200,7 +207,8 @@ class OpenLoop:
 class Experiment:
     """Length of the batch experiments."""
 
-    periods: int = key(3, "1", 1, 100, "reference periods measured after the warm-up period")
+    periods: int = key(3, "1", 1, 100, "reference periods measured after the warm-up")
+    warmup_periods: int = key(1, "1", 1, 100, "reference periods run before the measured ones")
 
 
 @dataclass(frozen=True)

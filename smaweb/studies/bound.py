@@ -406,7 +406,8 @@ class BoundRun:
 
     @property
     def cost_s(self) -> float:  # the pool's ordering: two starts, about twenty tracking runs
-        return 20.0 * (1 + self.p.experiment.periods) / self.p.reference.frequency_hz
+        e = self.p.experiment
+        return 20.0 * (e.warmup_periods + e.periods) / self.p.reference.frequency_hz
 
     def run(self) -> dict:
         return solve(self.p, jit=self.jit)

@@ -28,9 +28,9 @@ NAMES = ("table1", "table2", "table3", "track")
 
 
 def run_steps(p: Params, f: float) -> tuple[int, int]:
-    """(total steps, warm-up steps): one warm-up period then ``experiment.periods``."""
-    per = round(1.0 / f / p.loop.ts_s)
-    return per * (1 + p.experiment.periods), per
+    """(total steps, warm-up steps): ``experiment.warmup_periods`` then ``experiment.periods``."""
+    per, e = round(1.0 / f / p.loop.ts_s), p.experiment
+    return per * (e.warmup_periods + e.periods), per * e.warmup_periods
 
 
 def sine_current(t: float, f: float, p: Params) -> float:
@@ -55,7 +55,8 @@ class OpenLoopRun:
     @property
     def cost_s(self) -> float:
         """Simulated seconds."""
-        return (1 + self.p.experiment.periods) / self.frequency_hz
+        e = self.p.experiment
+        return (e.warmup_periods + e.periods) / self.frequency_hz
 
     def run(self) -> dict:
         p, f = self.p, self.frequency_hz
@@ -103,7 +104,8 @@ class TrackingRun:
 
     @property
     def cost_s(self) -> float:
-        return (1 + self.p.experiment.periods) / self.p.reference.frequency_hz
+        e = self.p.experiment
+        return (e.warmup_periods + e.periods) / self.p.reference.frequency_hz
 
     def run(self) -> dict:
         p = with_values(self.p, CONTROLLER_KEYS[self.controller])
@@ -267,8 +269,9 @@ class Table:
 
 def table(name: str, rows: list[dict], p: Params) -> Table:
     """The rows shaped like the paper's tables, with FB and the audit columns beside them."""
-    n = p.experiment.periods
-    warm = f"(first period discarded as warm-up; {n} period{'s' * (n != 1)} measured)"
+    n, w = p.experiment.periods, p.experiment.warmup_periods
+    first = "first period" if w == 1 else f"first {w} periods"
+    warm = f"({first} discarded as warm-up; {n} period{'s' * (n != 1)} measured)"
     if name == "table1":
         hs = rows[0]["horizon_s"] if rows else []
         return Table(

@@ -163,16 +163,18 @@ def size(grid: dict[str, list]) -> int:
 
 def estimate(p: Params, grid: dict[str, list], seeds: int, workers: int | None) -> str:
     """What the sweep costs, said before it starts: runs, simulated seconds (each run lasts
-    ``TrackingRun.cost_s``, (1 + experiment.periods) / reference.frequency_hz, summed over the
-    grid's values of those two keys without making the points) and the wall time at
-    SIM_S_PER_WALL_S per worker (``workers`` None: an existing cluster, in worker-hours)."""
+    ``TrackingRun.cost_s``, (experiment.warmup_periods + experiment.periods) /
+    reference.frequency_hz, summed over the grid's values of those keys without making the
+    points) and the wall time at SIM_S_PER_WALL_S per worker (``workers`` None: an existing
+    cluster, in worker-hours)."""
     ways = len(experiments.ORDER) * seeds
     freqs = grid.get("reference.frequency_hz", [p.reference.frequency_hz])
     periods = grid.get("experiment.periods", [p.experiment.periods])
-    rest = size(
-        {k: v for k, v in grid.items() if k not in ("reference.frequency_hz", "experiment.periods")}
-    )
-    sim = ways * rest * sum(1 + n for n in periods) * sum(1 / f for f in freqs if f > 0)
+    warms = grid.get("experiment.warmup_periods", [p.experiment.warmup_periods])
+    timed = ("reference.frequency_hz", "experiment.periods", "experiment.warmup_periods")
+    rest = size({k: v for k, v in grid.items() if k not in timed})
+    length = sum(w + n for w in warms for n in periods)
+    sim = ways * rest * length * sum(1 / f for f in freqs if f > 0)
     worker_s = sim / SIM_S_PER_WALL_S
     where = (
         f"about {duration(worker_s)} of one worker on an existing cluster"

@@ -43,8 +43,16 @@ CASES = {
         "reference.waveform": "square",
         "reference.frequency_hz": 0.1,
     },
+    # the reference learned over its periods (engine/learning.py): 8000 steps are four periods
+    # of 1/10 Hz, so three corrections are learned and applied
+    "AM-SFC, learning": {"controller.learn": True, "reference.frequency_hz": 0.1},
+    "FB, learning, triangle": {
+        "controller.learn": True,
+        "reference.frequency_hz": 0.1,
+        "reference.waveform": "triangle",
+    },
 }
-CODE = {"SFC": control.SFC, "FB": control.FB}
+CODE = {"SFC": control.SFC, "FB": control.FB, "FB, learning, triangle": control.FB}
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -57,6 +65,10 @@ def test_compiled_is_the_python_step(case):
     if "cut-off" in case:  # the guard really ran: u = 0 above the cut-off, then resumed
         above = checked[:, compiled.COLUMNS.index("T_est")] >= 75.0
         assert above.any() and (~above).any()
+    if "learning" in case:  # the correction really acted: the run is not the one without it
+        plain = compiled.tracking_columns(with_values(p, {"controller.learn": False}), STEPS)
+        u = compiled.COLUMNS.index("u")
+        assert np.abs(plain[:, u] - checked[:, u]).max() > 1e-2
 
 
 def test_the_comparison_sees_the_cancellation():

@@ -1,0 +1,97 @@
+"""Iterative learning of the reference: a correction of the position reference, learned from the
+tracking error of the periods before (``controller.learn``, docs/design.md).
+
+Every reference here repeats with its period (``reference.period_s``). Feedback acts on an error
+only once it has built up, and the wire's hysteresis gaps make that too late at each turn: the
+bound starts each crossing seconds before the reference turns. A learning law looks one period
+back instead of ahead: the error at phase ``t + lead`` of the last period is added to the
+correction at phase ``t`` of the next one,
+
+    c_{j+1}(t) = leak * Q[c_j + L e_j(. + lead)](t),    r_j(t) = r(t) + c_j(t),
+
+with Q a moving average over ``smooth_s`` (it keeps what repeats and drops the encoder's noise)
+and ``leak`` < 1 so that a part the wire cannot follow (the reference below the cold wire's rest)
+cannot grow without end; ``max_mm`` caps it as well. The correction is one value per sample of
+the period (its slot); the controller then tracks ``r + c`` with the same law, current cap and
+cut-off. These functions are pure and compiled as they are by ``engine/compiled.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import Controller, Reference
+
+# the longest period learned: 2^17 slots (11 min at 5 ms); a longer reference is not corrected
+MAX_SLOTS = 2**17
+
+
+def slots(p: Reference, ts: float) -> int:
+    """The correction's samples per reference period, 0 if the period is too long to learn."""
+    n = round(1.0 / (p.frequency_hz * ts))
+    return n if 0 < n <= MAX_SLOTS else 0
+
+
+def slot(t: float, f: float, n: int) -> int:
+    """The slot of time t (s): its phase in the reference's period, rounded to a sample."""
+    return int(math.floor((t * f) % 1.0 * n + 0.5)) % n
+
+
+def record(nxt, k: int, lead_n: int, gain: float, e: float) -> None:
+    """The error e (m) at slot k into the next period's correction, ``lead_n`` slots earlier."""
+    n = nxt.size
+    nxt[(k - lead_n) % n] += gain * e
+
+
+def end_period(corr, nxt, half_w: int, leak: float, cap_m: float) -> None:
+    """The next period's correction: ``nxt`` averaged over 2 half_w + 1 slots (around the
+    period, which repeats), times ``leak``, within +-cap_m, into ``corr`` and ``nxt`` alike."""
+    n = corr.size
+    h = min(half_w, (n - 1) // 2)
+    padded = np.concatenate((nxt[n - h :], nxt, nxt[:h])) if h > 0 else nxt.copy()
+    sums = np.concatenate((np.zeros(1), np.cumsum(padded)))
+    w = 2 * h + 1
+    corr[:] = np.minimum(np.maximum(leak * (sums[w:] - sums[:-w]) / w, -cap_m), cap_m)
+    nxt[:] = corr
+
+
+class ReferenceLearning:
+    """The learned correction of a ``ClosedLoop``: ``correct`` once per period."""
+
+    def __init__(self, p: Controller, ref: Reference, ts: float):
+        self.ts = ts
+        self.configure(p, ref)
+
+    def configure(self, p: Controller, ref: Reference) -> None:
+        """New parameters: the correction learned so far is kept while it still means the same
+        (the same reference and sampling), and forgotten otherwise or when learning is off."""
+        n = slots(ref, self.ts) if p.learn else 0
+        keep = getattr(self, "ref", None) == ref and getattr(self, "n", -1) == n
+        self.p, self.ref, self.n = p, ref, n
+        self.lead_n = round(p.learn_lead_s / self.ts)
+        self.half_w = round(0.5 * p.learn_smooth_s / self.ts)
+        if not keep:
+            self.reset()
+
+    def reset(self) -> None:
+        self.corr = np.zeros(max(self.n, 1))
+        self.nxt = np.zeros(max(self.n, 1))
+        self.k_last = -1
+        self.wrapped = False  # the first (partial) period is not learned: it starts from rest
+
+    def correct(self, t: float, r: float, y: float, learn: bool) -> float:
+        """The correction (m) to add to r at time t; the error r - y is learned when ``learn``
+        (a valid sample and the law in control: not while u is forced to 0)."""
+        if self.n == 0:
+            return 0.0
+        k = slot(t, self.ref.frequency_hz, self.n)
+        if k < self.k_last:  # the period wrapped: the next period's correction takes over
+            p = self.p
+            end_period(self.corr, self.nxt, self.half_w, p.learn_leak, p.learn_max_mm * 1e-3)
+            self.wrapped = True
+        self.k_last = k
+        if learn and self.wrapped:
+            record(self.nxt, k, self.lead_n, self.p.learn_gain, r - y)
+        return self.corr[k]

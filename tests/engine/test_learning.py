@@ -1,0 +1,95 @@
+"""The reference learned over its periods (engine/learning.py, ``controller.learn``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smaweb.engine import control, learning, params
+from smaweb.engine.params import with_values
+from smaweb.studies.experiments import TrackingRun
+
+ReferenceLearning = learning.ReferenceLearning
+BOUND_1_20_MM = 0.0306  # smaweb bound at 1/20 Hz, 0.5 kg, seed 0 (docs/design.md's bound table)
+
+
+def test_end_period_is_a_moving_average_around_the_period_times_the_leak_within_the_cap():
+    rng = np.random.default_rng(0)
+    nxt = rng.normal(0.0, 1e-3, 50)
+    corr = np.empty(50)
+    learning.end_period(corr, nxt.copy(), 3, 0.9, 2e-3)
+    # numpy as reference: the period repeats, so the average wraps around its ends
+    tiled = np.concatenate((nxt[-3:], nxt, nxt[:3]))
+    expected = np.clip(0.9 * np.convolve(tiled, np.ones(7) / 7, mode="valid"), -2e-3, 2e-3)
+    assert np.allclose(corr, expected, rtol=0, atol=1e-15)
+    big = np.full(50, 1.0)  # 1 m everywhere: the cap holds it at 2 mm
+    learning.end_period(corr, big, 3, 0.9, 2e-3)
+    assert np.all(corr == 2e-3) and np.all(big == 2e-3)
+
+
+def test_a_slot_is_the_phase_in_the_period_rounded_to_a_sample():
+    # 1/20 Hz at 5 ms: 4000 slots (hand: 20 s / 5 ms)
+    ref = params.load().reference
+    n = learning.slots(ref, 0.005)
+    assert n == 4000
+    assert [learning.slot(t, 0.05, n) for t in (0.0, 0.005, 10.0, 19.995, 20.0, 20.0024)] == [
+        0,
+        1,
+        2000,
+        3999,
+        0,
+        0,
+    ]
+    assert (
+        learning.slots(
+            with_values(params.load(), {"reference.frequency_hz": 1e-4}).reference, 0.005
+        )
+        == 0
+    )
+
+
+def run_periods(learn: ReferenceLearning, t: float, periods: int, error_m: float) -> float:
+    """``periods`` of a steady error from time t (s), a sample every ts: the time after them."""
+    n = round(periods / learn.ref.frequency_hz / learn.ts)
+    for k in range(n):
+        learn.correct(t + k * learn.ts, error_m, 0.0, True)
+    return t + n * learn.ts
+
+
+def test_the_first_period_is_not_learned_and_a_steady_error_is_corrected_from_the_third():
+    p = with_values(params.load(), {"controller.learn": True, "reference.frequency_hz": 0.5})
+    learn = ReferenceLearning(p.controller, p.reference, 0.005)
+    t = run_periods(learn, 0.0, 1, 1e-3)  # the first period: from rest, not learned
+    assert learn.correct(t, 1e-3, 0.0, True) == 0.0
+    t = run_periods(learn, t + learn.ts, 1, 1e-3)
+    # a steady 1 mm error: the gain's share of it, times the leak (hand: 0.5 x 0.99 x 1 mm)
+    assert learn.correct(t, 1e-3, 0.0, True) == pytest.approx(0.5 * 0.99 * 1e-3, rel=1e-9)
+
+
+def test_the_correction_is_kept_for_new_gains_and_forgotten_for_a_new_reference_or_when_off():
+    p = with_values(params.load(), {"controller.learn": True, "reference.frequency_hz": 0.5})
+    learn = ReferenceLearning(p.controller, p.reference, 0.005)
+    run_periods(learn, 0.0, 3, 1e-3)
+    assert np.abs(learn.corr).max() > 0
+    learn.configure(with_values(p, {"controller.learn_gain": 0.2}).controller, p.reference)
+    assert np.abs(learn.corr).max() > 0
+    q = with_values(p, {"reference.amplitude_mm": 3.0})
+    learn.configure(q.controller, q.reference)
+    assert np.abs(learn.corr).max() == 0
+    run_periods(learn, 0.0, 3, 1e-3)
+    off = with_values(q, {"controller.learn": False})
+    learn.configure(off.controller, off.reference)
+    assert learn.correct(1.0, 1e-3, 0.0, True) == 0.0
+
+
+@pytest.mark.parametrize("code", [control.FB, control.AMSFC])
+def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(code):
+    """Six periods learned at 1/20 Hz, 0.5 kg (Table 2's middle row): FB 0.284 -> 0.056 mm,
+    AM-SFC 0.106 -> 0.046 mm (docs/design.md); without learning both are above three times
+    the bound, so the test fails when the learning is switched off."""
+    p = with_values(params.load(), {"experiment.warmup_periods": 6})
+    plain = TrackingRun(p, code).run()["err_mm"]
+    learned = TrackingRun(with_values(p, {"controller.learn": True}), code).run()["err_mm"]
+    assert plain > 3 * BOUND_1_20_MM
+    assert learned < 3 * BOUND_1_20_MM
+    assert learned < 0.7 * plain
