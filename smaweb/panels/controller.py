@@ -78,6 +78,7 @@ class ControllerPanel:
     compensation: object
     feedback: object
     feedforward: object
+    learn: object
     poles_md: object
     preset: object
 
@@ -110,7 +111,13 @@ def build(ctx: Context) -> ControllerPanel:
         )
         gui.add_markdown(CONTROLLERS_LINE)
         ff = gui.add_checkbox("Reference feedforward", bool(ctx.get("controller.feedforward")))
-    panel = ControllerPanel(gains, comp, fb, ff, poles_md, preset)
+        learn = gui.add_checkbox(
+            "Learn the reference",
+            bool(ctx.get("controller.learn")),
+            hint="iterative learning: each period corrects the reference by the error of the one "
+            "before, taken controller.learn_lead_s ahead; forgotten when the reference changes",
+        )
+    panel = ControllerPanel(gains, comp, fb, ff, learn, poles_md, preset)
     for key, h in gains.items():
         bind(ctx, h, key, after=lambda: panel.refresh_poles(ctx))
         bind(
@@ -128,6 +135,7 @@ def build(ctx: Context) -> ControllerPanel:
         ctx, fb, "controller.feedback", implies=lambda v: no_compensation if v == "nominal" else {}
     )
     bind(ctx, ff, "controller.feedforward")
+    bind(ctx, learn, "controller.learn")
 
     @preset.on_click
     def _(event) -> None:
