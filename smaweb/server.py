@@ -100,7 +100,7 @@ class Control:
 # the telemetry fields a frame reads (charts, readouts, testbed, safety): a snapshot copies only
 # these, not every field (at 1 kHz a 30 s window of every field is 8 MB per frame)
 PUBLISHED = tuple(
-    "t r y u ok saturated controller cutoff f1 f2 f3 xi_true xi_model T_true T_model T_est "
+    "t r r_learn y u ok saturated controller cutoff f1 f2 f3 xi_true xi_model T_true T_model T_est "
     "R_meas twin_y twin_controller".split()
 )
 # the readouts' Err_track (21): over the last ERR_PERIODS whole reference periods, each

@@ -128,6 +128,7 @@ class ClosedLoop:
         rec = StepRecord(
             t=t,
             r=r[0],
+            r_learn=c,
             y=y,
             u=dec.u,
             i_meas=s.current_a,

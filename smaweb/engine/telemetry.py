@@ -41,6 +41,9 @@ def _f(name, unit, column, doc, kind="float") -> Field:
 STEP = (
     _f("t", "s", "loop_time_s", "loop time of the sample (device clock on a rig); 0 at a reset"),
     _f("r", "m", "reference_m", "reference r"),
+    _f(
+        "r_learn", "m", "reference_learned_m", "correction learned for r (controller.learn; 0: off)"
+    ),
     _f("y", "m", "position_m", "measured position y"),
     _f("u", "A^2", "u_a2", "applied u = i^2"),
     _f("i_meas", "A", "current_a", "measured current"),

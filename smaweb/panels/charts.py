@@ -42,6 +42,12 @@ def _sqrt_u(s):
     return np.sqrt(np.clip(s["u"], 0.0, None))
 
 
+def _learned_reference(s):
+    """r plus the learned correction (``controller.learn``), mm; a gap where nothing is learned."""
+    c = s["r_learn"]
+    return np.where(c != 0.0, (s["r"] + c) * MM, np.nan)
+
+
 def _sat_band(s):
     return np.where(s["saturated"] > 0.5, np.sqrt(s["u_max"]), 0.0)
 
@@ -58,6 +64,7 @@ CHARTS: dict[str, tuple[tuple[str, str, tuple[Series, ...]], ...]] = {
                 ("reference r", "#868e96", lambda s: s["r"] * MM),
                 ("live", "y", lambda s: s["y"] * MM),
                 ("twin", "y", lambda s: s["twin_y"] * MM),
+                ("r learned", "#2f9e44", lambda s: _learned_reference(s)),
             ),
         ),
         (

@@ -26,10 +26,12 @@ TRACKING_TITLES = (
 
 
 def drawn_charts(dash) -> dict[str, int]:
-    """The charts that draw data (points, and a series that is not flat): their point counts."""
+    """The charts that draw data (points, and a series that is not flat): their point counts.
+    A gap is null (NaN on the server): the learned reference is all gap while learning is off."""
     drawn = {}
     for title, data in dash.charts():
-        ys = [y for y in data[1:] if len(y) > 2 and max(y) > min(y)]
+        finite = [[v for v in y if v is not None] for y in data[1:]]
+        ys = [y for y in finite if len(y) > 2 and max(y) > min(y)]
         if len(data[0]) > 2 and ys:
             drawn[title] = len(data[0])
     return drawn
@@ -269,3 +271,31 @@ def test_dark_mode_and_developer_settings_are_this_browsers_own(dash, second_pag
     a.wait_until(lambda: a.page.evaluate(SCHEME_JS) == "light", "light again")
     a.wait_until(lambda: not a.page.locator(DEV_ICON).is_visible(), "the settings icon gone")
     a.page.get_by_text("View (this browser)", exact=True).click()  # closed again
+
+
+def test_learning_the_reference_lowers_the_error_and_draws_the_learned_reference(dash):
+    """The Controller panel's Learn the reference (controller.learn): at 1/20 Hz, 0.5 kg the
+    batch runs go from 0.106 to 0.046 mm under AM-SFC after six periods learned (docs/design.md,
+    "Learning the reference over its periods"); the readouts' two whole periods must fall below
+    0.7 times the figure before, and the Position chart draws the reference the law is given."""
+    dash.select("Speed", "x10")
+    try:
+        before = dash.wait_until(
+            lambda: (r := dash.readouts()) and r.controller == "AM-SFC" and not r.partial and r,
+            "AM-SFC over whole periods",
+        )
+        dash.click_checkbox("Learn the reference")
+        dash.wait_until(lambda: dash.checked("Learn the reference"), "Learn the reference on")
+        dash.wait_sim(140.0)  # seven periods: the first (partial) one is not learned
+        dash.wait_until(
+            lambda: (r := dash.readouts()) and not r.partial and r.err_mm < 0.7 * before.err_mm,
+            f"Err_track below 0.7 x {before.err_mm} mm",
+            timeout=180.0,
+        )
+        position = next(c for c in dash.chart_states() if c["title"] == "Position (mm)")
+        assert position["points"][position["labels"].index("r learned")] > 2, position
+    finally:
+        if dash.checked("Learn the reference"):
+            dash.click_checkbox("Learn the reference")
+        dash.wait_until(lambda: not dash.checked("Learn the reference"), "learning off")
+        dash.select("Speed", "x1")

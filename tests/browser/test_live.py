@@ -30,6 +30,7 @@ TABS = {  # the live tabs and their charts (panels/charts.CHARTS)
     "Model error": ("f1 (mm/s)", "f2 (mm/s²)", "f3 (mm/s³)"),
     "Martensite": ("Martensite fraction ξ",),
 }
+LEARNED = "r learned"  # the Position chart's learned reference (controller.learn), a gap while off
 WINDOW_S = 10.0  # the Plot window's shortest (panels/run.py): full after 10 s
 # How far (in wall-clock seconds) the newest point a page draws may trail the engine: the
 # publisher's frame (1/30 s), the other tabs' third of it, the page's own backlog on a loaded
@@ -87,8 +88,10 @@ def assert_live(d: Dash, lab, tab: str) -> None:
     for title, c in cs.items():
         # the whole plot window: from the oldest point sent (the window's start) to the newest
         assert c["xmin"] == c["x0"] and abs((c["xmax"] - c["xmin"]) - WINDOW_S) < 0.1, (title, c)
-        # every series but the twin's holds points in the range (the twin's too, in simulation)
-        assert all(n >= 100 for n in c["points"]), (title, c)
+        # every series holds points in the range (the twin's too, in simulation), but the
+        # learned reference: a gap while learning is off, as it is here
+        drawn = [n for n, label in zip(c["points"], c["labels"], strict=True) if label != LEARNED]
+        assert all(n >= 100 for n in drawn), (title, c)
 
 
 def test_tab_switches_and_a_reload_keep_every_chart_on_the_engine_time(page, lab):
@@ -205,7 +208,7 @@ def test_the_twin_is_drawn_and_both_controllers_err_track_go_on_across_a_switch(
     shown = float(text.split("AM-SFC's Err_track is ")[1].split(" ")[0])
     assert abs(shown - ratio) < 0.011, (shown, ratio)
     pos = charts_on(page, "Tracking")["Position (mm)"]
-    assert pos["labels"] == ["reference r", "y AM-SFC (live)", "y FB (twin)"]
+    assert pos["labels"] == ["reference r", "y AM-SFC (live)", "y FB (twin)", LEARNED]
     assert pos["points"][2] >= 100  # the twin's trace is drawn
     data = page.chart("Position (mm)")
     assert not np.allclose(data[2], data[3])  # and it is another path
@@ -219,7 +222,7 @@ def test_the_twin_is_drawn_and_both_controllers_err_track_go_on_across_a_switch(
         page.wait_until(
             lambda: (
                 charts_on(page, "Tracking")["Position (mm)"]["labels"][1:]
-                == ["y FB (live)", "y AM-SFC (twin)"]
+                == ["y FB (live)", "y AM-SFC (twin)", LEARNED]
             ),
             "the legends to follow the switch",
         )
