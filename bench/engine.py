@@ -22,11 +22,13 @@ from __future__ import annotations
 import statistics
 import time
 
+import numpy as np
 from scipy.integrate import solve_ivp
 
-from smaweb.engine import compiled, params, sma, wire
+from smaweb.engine import compiled, learning, params, sma, wire
 from smaweb.engine.closedloop import ClosedLoop
 from smaweb.engine.loop import Engine
+from smaweb.engine.params import with_values
 from smaweb.engine.plant import SimulatedPlant
 from smaweb.host import compile_cache
 from smaweb.server import PUBLISHED
@@ -195,6 +197,35 @@ def snapshot_ms(fields, seconds: float = 30.0, reps: int = 30) -> float:
     return 1e3 * statistics.median(costs)
 
 
+def paired_step_costs_us(p, q, batches: int = 31, per: int = 400) -> tuple[float, float]:
+    """The steady-gain step under ``p`` and under ``q``, their batches interleaved so that a
+    busy spell of the machine falls on both: (median us of p, of q)."""
+    loops = [ClosedLoop(x, SimulatedPlant(x), steady=True) for x in (p, q)]
+    for loop in loops:
+        for _ in range(2000):  # past the start-up transient
+            loop.step()
+    costs: tuple[list, list] = ([], [])
+    for _ in range(batches):
+        for loop, c in zip(loops, costs, strict=True):
+            t0 = time.perf_counter()
+            for _ in range(per):
+                loop.step()
+            c.append((time.perf_counter() - t0) / per * 1e6)
+    return statistics.median(costs[0]), statistics.median(costs[1])
+
+
+def period_end_us(slots: int, reps: int = 200) -> float:
+    """``learning.end_period`` on ``slots`` slots: the one step of a period that carries it."""
+    rng = np.random.default_rng(0)
+    corr, nxt = np.zeros(slots), rng.normal(0.0, 1e-4, slots)
+    costs = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        learning.end_period(corr, nxt, 100, 0.99, 3e-3)
+        costs.append((time.perf_counter() - t0) * 1e6)
+    return statistics.median(costs)
+
+
 def main() -> None:
     compile_cache.use()  # before the first compiled run
     p = params.load()
@@ -211,6 +242,17 @@ def main() -> None:
     print(f"straightforward step (solve_ivp x2 + filterpy), median:      {naive:8.1f} us")
     print(f"  ratio straightforward / ours (filterpy):     {naive / ours_kf:8.1f}x")
     print(f"  ratio straightforward / ours (steady gain):  {naive / ours_ss:8.1f}x")
+    learn = with_values(p, {"controller.learn": True})
+    plain, ours_learn = paired_step_costs_us(p, learn)
+    # three periods of 1/20 Hz, so that two are learned and two period ends run
+    fast_learn, fast_3 = compiled_cost_us(learn, per=12000), compiled_cost_us(p, per=12000)
+    print(
+        f"with controller.learn: engine step (steady gain) {ours_learn:.1f} us "
+        f"({ours_learn / plain:.2f}x without, measured in turn), compiled period over 3 periods "
+        f"{fast_learn:.2f} us ({fast_learn / fast_3:.2f}x); the period's end, once a period, "
+        f"{period_end_us(4000):.0f} us at 4000 slots (1/20 Hz), "
+        f"{period_end_us(20000):.0f} us at 20000 (1/100 Hz)"
+    )
     for period in (0.002, 0.001, 0.0005, 0.0002):
         p50, p99 = sleep_lateness_us(period)
         print(

@@ -94,4 +94,4 @@ class ReferenceLearning:
         self.k_last = k
         if learn and self.wrapped:
             record(self.nxt, k, self.lead_n, self.p.learn_gain, r - y)
-        return self.corr[k]
+        return float(self.corr[k])  # a float: a numpy scalar would slow every step after it
