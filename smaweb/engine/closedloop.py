@@ -62,7 +62,8 @@ class ClosedLoop:
         """Take new parameters between steps, keeping every state that still means the same."""
         old, self.params = self.params, p
         self.law.retune(p.controller)
-        self.learning.configure(p.controller, p.reference)
+        if self.learning.configure(p.controller, p.reference):
+            self.law.transfer_next()  # the correction dropped: no jump in u
         if p.nominal != old.nominal:
             self.wire = sma.nominal_wire(p.nominal)
             self.model.wire = self.wire

@@ -144,9 +144,15 @@ class ControlLaw:
         self.offset = 0.0  # bumpless transfer: decays from the jump at a switch to zero
         self.was_forced = False
         self.fault = False
+        self.transfer = False  # the next command starts from the last u (``transfer``)
 
     def retune(self, p: ControllerParams) -> None:
         self.p = p
+
+    def transfer_next(self) -> None:
+        """Start the next command from the last applied u, as at a switch: the reference the
+        law is given changed at once (a learned correction dropped)."""
+        self.transfer = True
 
     def law(self, r, model: NominalModel, z, f, code: int):
         """The unguarded command of (15) (SFC, FB) or (17) (AM-SFC)."""
@@ -202,8 +208,9 @@ class ControlLaw:
         else:
             act = self.law(r, model, z, f, code)
             switched = self.mode is not None and code != self.mode
-            if switched or (self.was_forced and not forced):
+            if switched or self.transfer or (self.was_forced and not forced):
                 self.offset = self.u_last - act.u  # no jump at the switch or the resume
+            self.transfer = False
             self.offset *= math.exp(-self.ts / p.bumpless_s) if p.bumpless_s > 0 else 0.0
             u = act.u + self.offset
             self.mode = code

@@ -62,18 +62,23 @@ class ReferenceLearning:
 
     def __init__(self, p: Controller, ref: Reference, ts: float):
         self.ts = ts
+        self.ref: Reference | None = None
+        self.n, self.corr = -1, np.zeros(1)
         self.configure(p, ref)
 
-    def configure(self, p: Controller, ref: Reference) -> None:
+    def configure(self, p: Controller, ref: Reference) -> bool:
         """New parameters: the correction learned so far is kept while it still means the same
-        (the same reference and sampling), and forgotten otherwise or when learning is off."""
+        (the same reference and sampling), and forgotten otherwise or when learning is off.
+        True when a correction that was acting is dropped (the law's reference jumps)."""
         n = slots(ref, self.ts) if p.learn else 0
-        keep = getattr(self, "ref", None) == ref and getattr(self, "n", -1) == n
+        keep = self.ref == ref and self.n == n
         self.p, self.ref, self.n = p, ref, n
         self.lead_n = round(p.learn_lead_s / self.ts)
         self.half_w = round(0.5 * p.learn_smooth_s / self.ts)
+        dropped = not keep and bool(np.any(self.corr != 0.0))
         if not keep:
             self.reset()
+        return dropped
 
     def reset(self) -> None:
         self.corr = np.zeros(max(self.n, 1))

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from smaweb.engine import control, learning, params
+from smaweb.engine.closedloop import ClosedLoop
 from smaweb.engine.params import with_values
+from smaweb.engine.plant import SimulatedPlant
 from smaweb.studies.experiments import TrackingRun
 
 ReferenceLearning = learning.ReferenceLearning
@@ -93,3 +95,25 @@ def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(cod
     assert plain > 3 * BOUND_1_20_MM
     assert learned < 3 * BOUND_1_20_MM
     assert learned < 0.7 * plain
+
+
+def u_jump_at_switch_off(bumpless_s: float, t_s: float) -> float:
+    """|u step| where learning is switched off at t_s (s), after three periods of 1/20 Hz."""
+    p = with_values(params.load(), {"controller.learn": True, "controller.bumpless_s": bumpless_s})
+    loop = ClosedLoop(p, SimulatedPlant(p), steady=True)
+    k_off, us = round(t_s / p.loop.ts_s), []
+    for k in range(k_off + 1):
+        if k == k_off:
+            loop.retune(with_values(p, {"controller.learn": False}))
+        us.append(loop.step()[0].u)
+    return abs(us[-1] - us[-2])
+
+
+def test_switching_learning_off_drops_the_correction_without_a_jump_in_u():
+    """As a switch among the laws (test_control.py): the bumpless transfer moves u by less than
+    5 % of the jump the dropped correction gives without it, on the rising half of the fourth
+    period where u is mostly not clipped."""
+    for t_s in (63.3, 64.1, 66.7):
+        raw = u_jump_at_switch_off(0.0, t_s)
+        assert raw > 1e-3  # the correction was acting: dropping it moves the law's command
+        assert u_jump_at_switch_off(0.3, t_s) < 0.05 * raw
