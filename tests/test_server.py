@@ -198,6 +198,21 @@ def test_the_readouts_lead_with_what_the_compensation_buys():
         "AM-SFC's Err_track is **0.50 times** FB's: the compensation buys **50.0 %**"
     )
     assert "Wire temperature: estimate 86 °C (true 85 °C)" in lines
+    assert not any(line.startswith("Learned correction") for line in lines)  # learning off
+
+
+def test_while_the_reference_is_learned_the_readouts_say_how_far_it_is_moved():
+    """controller.learn: the largest correction over the window and the present one, in mm
+    (here a correction ramping from 0 to -0.8 mm over the window: hand figures)."""
+    from smaweb import server
+
+    snap = amsfc_against_fb(6.1e-3, 6.2e-3)
+    n = N_TWO_PERIODS + 1
+    snap |= {"u": np.full(n, 0.1), "T_est": np.full(n, 86.0), "T_true": np.full(n, 85.0)}
+    snap["r_learn"] = np.linspace(0.0, -0.8e-3, n)
+    status = {"rate_hz": 200.0, "speed": 1.0, "t_s": 2.0, "twin": "FB"}
+    lines = server.readouts(snap, snap, status, 30.0, 1.0).split("  \n")
+    assert "Learned correction of r: up to 0.80 mm, now -0.80 mm (last 30 s)" in lines
 
 
 def test_where_the_compensation_loses_on_a_saturated_current_the_readouts_say_why():

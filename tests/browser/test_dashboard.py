@@ -294,6 +294,7 @@ def test_learning_the_reference_lowers_the_error_and_draws_the_learned_reference
         )
         position = next(c for c in dash.chart_states() if c["title"] == "Position (mm)")
         assert position["points"][position["labels"].index("r learned")] > 2, position
+        assert "Learned correction of r: up to " in dash.text()  # the readouts say how far
     finally:
         if dash.checked("Learn the reference"):
             dash.click_checkbox("Learn the reference")
