@@ -39,13 +39,8 @@ from .estimator import ActiveModel
 from .params import Estimator, Params, Reference
 from .plant import Encoder, SimulatedPlant
 
-for _module in (
-    sma,
-    wire,
-    linearize,
-    reference,
-    learning,
-):  # every numerical function these modules hold
+NUMERICAL = (sma, wire, linearize, reference, learning)  # every numerical function they hold
+for _module in NUMERICAL:
     for _f in list(vars(_module).values()):
         if isinstance(_f, types.FunctionType) and _f.__module__ == _module.__name__:
             register_jitable(_f)
@@ -147,7 +142,7 @@ def _run(
         z = (x[0], x[1], x[2])
         f = (x[3], x[4], x[5]) if full else (0.0, 0.0, x[3])
         r = reference.reference(t_s - 0.0, rp)  # the time since the first sample
-        r_law = r
+        rc = r  # the reference the law is given: r plus the learned correction
         if n_learn > 0:  # ReferenceLearning.correct, every sample valid and no STOP
             kl = learning.slot(t_s - 0.0, rp.frequency_hz, n_learn)
             if kl < k_last:
@@ -156,7 +151,7 @@ def _run(
             k_last = kl
             if wrapped:
                 learning.record(nxt, kl, lead_n, lp[3], r[0] - y)
-            r_law = (r[0] + corr[kl], r[1], r[2], r[3])
+            rc = (r[0] + corr[kl], r[1], r[2], r[3])
         T_model = m.T_amb + ms.x1  # TemperatureEstimate.update
         xi_h = sma.xi_holding(z[0], z[1], z[2], m)
         if 0.0 < xi_h < 1.0:
@@ -177,19 +172,7 @@ def _run(
             u = u_open[i]
         else:
             act = _law(
-                code,
-                r_law,
-                ms,
-                m,
-                z,
-                f,
-                k,
-                ts,
-                u_max,
-                gamma_min,
-                feedforward,
-                from_position,
-                f3_gain,
+                code, rc, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, f3_gain
             )
             if was_forced and not forced:
                 b_offset = u_last - act.u

@@ -144,7 +144,7 @@ class ControlLaw:
         self.offset = 0.0  # bumpless transfer: decays from the jump at a switch to zero
         self.was_forced = False
         self.fault = False
-        self.transfer = False  # the next command starts from the last u (``transfer``)
+        self.transfer = False  # the next command starts from the last u (``transfer_next``)
 
     def retune(self, p: ControllerParams) -> None:
         self.p = p

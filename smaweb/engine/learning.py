@@ -88,7 +88,7 @@ class ReferenceLearning:
 
     def correct(self, t: float, r: float, y: float, learn: bool) -> float:
         """The correction (m) to add to r at time t; the error r - y is learned when ``learn``
-        (a valid sample and the law in control: not while u is forced to 0)."""
+        (a valid sample, no STOP and no lost link: their u = 0 is not the law's to learn from)."""
         if self.n == 0:
             return 0.0
         k = slot(t, self.ref.frequency_hz, self.n)
