@@ -211,10 +211,10 @@ def readouts(
             f"Position y: {snap['y'][-1] * 1e3:.2f} mm, current i: "
             f"{math.sqrt(max(snap['u'][-1], 0.0)):.3f} A",
         ]
-        learned = np.abs(snap.get("r_learn", np.zeros(1)))
-        if learned.max() > 0.0:  # controller.learn: how far the law's reference is moved
+        most = float(np.abs(snap["r_learn"]).max())
+        if most > 0.0:  # controller.learn: how far the law's reference is moved
             lines.append(
-                f"Learned correction of r: up to {learned.max() * 1e3:.2f} mm, now "
+                f"Learned correction of r: up to {most * 1e3:.2f} mm, now "
                 f"{snap['r_learn'][-1] * 1e3:+.2f} mm (last {window_s:g} s)"
             )
     lines.append(

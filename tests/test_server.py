@@ -177,6 +177,7 @@ def amsfc_against_fb(y_m: float, twin_y_m: float) -> dict:
         "twin_ok": np.ones(n),
         "twin_controller": np.full(n, control.FB),
         "saturated": np.zeros(n),
+        "r_learn": np.zeros(n),  # controller.learn off
     }
 
 

@@ -309,8 +309,7 @@ def _columns(p: Params, n: int, f3_gain: float, u_open, log_rows: int):
 def _learning(c, ref, ts: float) -> np.ndarray:
     """``ReferenceLearning``'s constants for ``_run``: (slots, lead, half width, gain, leak,
     cap); no slots when ``controller.learn`` is off."""
-    n = learning.slots(ref, ts) if c.learn else 0
-    lead, half = round(c.learn_lead_s / ts), round(0.5 * c.learn_smooth_s / ts)
+    n, lead, half = learning.sizes(c, ref, ts)
     return np.array([n, lead, half, c.learn_gain, c.learn_leak, c.learn_max_mm * 1e-3])
 
 

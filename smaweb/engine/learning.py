@@ -34,6 +34,12 @@ def slots(p: Reference, ts: float) -> int:
     return n if 0 < n <= MAX_SLOTS else 0
 
 
+def sizes(p: Controller, ref: Reference, ts: float) -> tuple[int, int, int]:
+    """(slots, lead, half width of the average), in samples: 0 slots when learning is off."""
+    n = slots(ref, ts) if p.learn else 0
+    return n, round(p.learn_lead_s / ts), round(0.5 * p.learn_smooth_s / ts)
+
+
 def slot(t: float, f: float, n: int) -> int:
     """The slot of time t (s): its phase in the reference's period, rounded to a sample."""
     return int(math.floor((t * f) % 1.0 * n + 0.5)) % n
@@ -70,11 +76,9 @@ class ReferenceLearning:
         """New parameters: the correction learned so far is kept while it still means the same
         (the same reference and sampling), and forgotten otherwise or when learning is off.
         True when a correction that was acting is dropped (the law's reference jumps)."""
-        n = slots(ref, self.ts) if p.learn else 0
+        n, self.lead_n, self.half_w = sizes(p, ref, self.ts)
         keep = self.ref == ref and self.n == n
         self.p, self.ref, self.n = p, ref, n
-        self.lead_n = round(p.learn_lead_s / self.ts)
-        self.half_w = round(0.5 * p.learn_smooth_s / self.ts)
         dropped = not keep and bool(np.any(self.corr != 0.0))
         if not keep:
             self.reset()

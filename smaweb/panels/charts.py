@@ -64,7 +64,7 @@ CHARTS: dict[str, tuple[tuple[str, str, tuple[Series, ...]], ...]] = {
                 ("reference r", "#868e96", lambda s: s["r"] * MM),
                 ("live", "y", lambda s: s["y"] * MM),
                 ("twin", "y", lambda s: s["twin_y"] * MM),
-                ("r learned", "#2f9e44", lambda s: _learned_reference(s)),
+                ("r learned", "#2f9e44", _learned_reference),
             ),
         ),
         (

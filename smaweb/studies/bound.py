@@ -55,7 +55,7 @@ from ..engine import control, metrics, wire
 from ..engine.params import Params
 from ..engine.plant import SimulatedPlant
 from ..engine.reference import reference
-from .experiments import TRACE_EVERY, TrackingRun, hz_label, run_steps
+from .experiments import TRACE_EVERY, TrackingRun, hz_label, run_periods, run_steps
 
 # the polishing stages: (eps, the play's smoothing in xi; delta, |e|'s in mm), the last exact
 STAGES = ((0.01, 0.1), (0.003, 0.03), (0.001, 0.01), (0.0, 0.001))
@@ -406,8 +406,7 @@ class BoundRun:
 
     @property
     def cost_s(self) -> float:  # the pool's ordering: two starts, about twenty tracking runs
-        e = self.p.experiment
-        return 20.0 * (e.warmup_periods + e.periods) / self.p.reference.frequency_hz
+        return 20.0 * run_periods(self.p) / self.p.reference.frequency_hz
 
     def run(self) -> dict:
         return solve(self.p, jit=self.jit)

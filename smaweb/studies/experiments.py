@@ -27,10 +27,15 @@ TRACE_EVERY = 10  # keep every 10th sample (50 ms) for the figures
 NAMES = ("table1", "table2", "table3", "track")
 
 
+def run_periods(p: Params) -> int:
+    """The reference periods of a run: ``experiment.warmup_periods`` then ``periods``."""
+    return p.experiment.warmup_periods + p.experiment.periods
+
+
 def run_steps(p: Params, f: float) -> tuple[int, int]:
-    """(total steps, warm-up steps): ``experiment.warmup_periods`` then ``experiment.periods``."""
-    per, e = round(1.0 / f / p.loop.ts_s), p.experiment
-    return per * (e.warmup_periods + e.periods), per * e.warmup_periods
+    """(total steps, warm-up steps) of a run at the reference frequency f (``run_periods``)."""
+    per = round(1.0 / f / p.loop.ts_s)
+    return per * run_periods(p), per * p.experiment.warmup_periods
 
 
 def sine_current(t: float, f: float, p: Params) -> float:
@@ -55,8 +60,7 @@ class OpenLoopRun:
     @property
     def cost_s(self) -> float:
         """Simulated seconds."""
-        e = self.p.experiment
-        return (e.warmup_periods + e.periods) / self.frequency_hz
+        return run_periods(self.p) / self.frequency_hz
 
     def run(self) -> dict:
         p, f = self.p, self.frequency_hz
@@ -104,8 +108,7 @@ class TrackingRun:
 
     @property
     def cost_s(self) -> float:
-        e = self.p.experiment
-        return (e.warmup_periods + e.periods) / self.p.reference.frequency_hz
+        return run_periods(self.p) / self.p.reference.frequency_hz
 
     def run(self) -> dict:
         p = with_values(self.p, CONTROLLER_KEYS[self.controller])
