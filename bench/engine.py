@@ -217,11 +217,12 @@ def paired_step_costs_us(p, q, batches: int = 31, per: int = 400) -> tuple[float
 def period_end_us(slots: int, reps: int = 200) -> float:
     """``learning.end_period`` on ``slots`` slots: the one step of a period that carries it."""
     rng = np.random.default_rng(0)
-    corr, nxt = np.zeros(slots), rng.normal(0.0, 1e-4, slots)
+    corr, prev = np.zeros(slots), rng.normal(0.0, 1e-4, slots)
     costs = []
     for _ in range(reps):
+        err = rng.normal(0.0, 1e-4, slots)  # the period's errors (end_period clears them)
         t0 = time.perf_counter()
-        learning.end_period(corr, nxt, 100, 0.99, 3e-3)
+        learning.end_period(corr, err, prev, 100, 0.5, 0.99, 3e-3)
         costs.append((time.perf_counter() - t0) * 1e6)
     return statistics.median(costs)
 

@@ -119,8 +119,9 @@ def _run(
     b_offset, was_forced, fault = 0.0, False, False  # ControlLaw
     decay = math.exp(-ts / bumpless_s) if bumpless_s > 0 else 0.0
     n_learn, lead_n, half_w = int(lp[0]), int(lp[1]), int(lp[2])  # ReferenceLearning
-    corr, nxt, k_last = np.zeros(max(n_learn, 1)), np.zeros(max(n_learn, 1)), -1
-    wrapped = False
+    corr, k_last = np.zeros(max(n_learn, 1)), -1
+    err, prev = np.zeros(max(n_learn, 1)), np.zeros(max(n_learn, 1))
+    wrapped, g_learn = False, lp[3]
     for i in range(out.shape[0]):
         y = ps.d + noise[i]  # Encoder.read
         if step_m != 0.0:
@@ -146,11 +147,13 @@ def _run(
         if n_learn > 0:  # ReferenceLearning.correct, every sample valid and no STOP
             kl = learning.slot(t_s - 0.0, rp.frequency_hz, n_learn)
             if kl < k_last:
-                learning.end_period(corr, nxt, half_w, lp[4], lp[5])
+                if wrapped:
+                    rho = learning.end_period(corr, err, prev, half_w, g_learn, lp[4], lp[5])
+                    g_learn = learning.next_gain(g_learn, rho, lp[3])
                 wrapped = True
             k_last = kl
             if wrapped:
-                learning.record(nxt, kl, lead_n, lp[3], r[0] - y)
+                learning.record(err, kl, lead_n, r[0] - y)
             rc = (r[0] + corr[kl], r[1], r[2], r[3])
         T_model = m.T_amb + ms.x1  # TemperatureEstimate.update
         xi_h = sma.xi_holding(z[0], z[1], z[2], m)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smaweb.engine import compiled, control, params
+from smaweb.engine import compiled, control, learning, params
 from smaweb.engine.params import with_values
 from smaweb.studies import experiments, predict
 
@@ -22,10 +22,10 @@ TOL = 1e-9  # issue 23: the compiled step against today's Python step
 STEPS = 8000  # 40 s: the warm-up and a period of 1/10 Hz, the heating and cooling branches
 
 
-def both(p, f3_gain: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def both(p, f3_gain: float = 1.0, steps: int = STEPS) -> tuple[np.ndarray, np.ndarray]:
     return (
-        compiled.tracking_columns(p, STEPS, f3_gain),
-        compiled.stepped_columns(p, STEPS, f3_gain),
+        compiled.tracking_columns(p, steps, f3_gain),
+        compiled.stepped_columns(p, steps, f3_gain),
     )
 
 
@@ -44,31 +44,41 @@ CASES = {
         "reference.frequency_hz": 0.1,
     },
     # the reference learned over its periods (engine/learning.py): 8000 steps are four periods
-    # of 1/10 Hz, so three corrections are learned and applied
+    # of 1/10 Hz, so three corrections are learned and applied; at three times the default gain
+    # on the triangle the first correction overshoots (the third period's error turns its sign),
+    # the gain is halved (1.5 -> 0.75), and the halved gain learns at the end of the fourth
+    # period (so that run is six periods: LONGER)
     "AM-SFC, learning": {"controller.learn": True, "reference.frequency_hz": 0.1},
     "FB, learning, triangle": {
         "controller.learn": True,
+        "controller.learn_gain": 1.5,
         "reference.frequency_hz": 0.1,
         "reference.waveform": "triangle",
     },
 }
+LONGER = {"FB, learning, triangle": 12000}
 CODE = {"SFC": control.SFC, "FB": control.FB, "FB, learning, triangle": control.FB}
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_compiled_is_the_python_step(case):
+def test_compiled_is_the_python_step(case, monkeypatch):
     code = CODE.get(case, control.AMSFC)
     p = with_values(params.load(), control.SELECT[code] | CASES[case])
-    fast, checked = both(p)
+    steps = LONGER.get(case, STEPS)
+    fast, checked = both(p, steps=steps)
     diff = np.abs(fast - checked).max(axis=0)
     assert (diff <= TOL).all(), dict(zip(compiled.COLUMNS, diff, strict=True))
     if "cut-off" in case:  # the guard really ran: u = 0 above the cut-off, then resumed
         above = checked[:, compiled.COLUMNS.index("T_est")] >= 75.0
         assert above.any() and (~above).any()
     if "learning" in case:  # the correction really acted: the run is not the one without it
-        plain = compiled.tracking_columns(with_values(p, {"controller.learn": False}), STEPS)
+        plain = compiled.tracking_columns(with_values(p, {"controller.learn": False}), steps)
         u = compiled.COLUMNS.index("u")
         assert np.abs(plain[:, u] - checked[:, u]).max() > 1e-2
+    if "triangle" in case:  # the halving really acted: without it the run is another one
+        monkeypatch.setattr(learning, "next_gain", lambda gain, rho, gain_max: gain)
+        fixed = compiled.stepped_columns(p, steps)
+        assert np.abs(fixed[:, u] - checked[:, u]).max() > 1e-2
 
 
 def test_the_comparison_sees_the_cancellation():

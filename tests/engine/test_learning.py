@@ -15,18 +15,44 @@ ReferenceLearning = learning.ReferenceLearning
 BOUND_1_20_MM = 0.0306  # smaweb bound at 1/20 Hz, 0.5 kg, seed 0 (docs/design.md's bound table)
 
 
-def test_end_period_is_a_moving_average_around_the_period_times_the_leak_within_the_cap():
+def test_end_period_adds_the_error_averaged_around_the_period_times_the_leak_within_the_cap():
     rng = np.random.default_rng(0)
-    nxt = rng.normal(0.0, 1e-3, 50)
-    corr = np.empty(50)
-    learning.end_period(corr, nxt.copy(), 3, 0.9, 2e-3)
+    corr0, err0 = rng.normal(0.0, 1e-3, 50), rng.normal(0.0, 1e-3, 50)
+    corr, err, prev = corr0.copy(), err0.copy(), np.zeros(50)
+    # no last period to compare with: the whole error is learned (rho 1)
+    assert learning.end_period(corr, err, prev, 3, 0.5, 0.9, 2e-3) == 1.0
+
     # numpy as reference: the period repeats, so the average wraps around its ends
-    tiled = np.concatenate((nxt[-3:], nxt, nxt[:3]))
-    expected = np.clip(0.9 * np.convolve(tiled, np.ones(7) / 7, mode="valid"), -2e-3, 2e-3)
+    def around(x):
+        return np.convolve(np.concatenate((x[-3:], x, x[:3])), np.ones(7) / 7, mode="valid")
+
+    expected = np.clip(0.9 * around(corr0 + 0.5 * err0), -2e-3, 2e-3)
     assert np.allclose(corr, expected, rtol=0, atol=1e-15)
+    assert np.allclose(prev, around(err0), rtol=0, atol=1e-15) and np.all(err == 0.0)
     big = np.full(50, 1.0)  # 1 m everywhere: the cap holds it at 2 mm
-    learning.end_period(corr, big, 3, 0.9, 2e-3)
-    assert np.all(corr == 2e-3) and np.all(big == 2e-3)
+    learning.end_period(corr, big, prev, 3, 0.5, 0.9, 2e-3)
+    assert np.all(corr == 2e-3)
+
+
+def test_an_error_that_turns_its_sign_is_not_learned_and_halves_the_gain():
+    shape = np.sin(np.linspace(0.0, 2.0 * np.pi, 400, endpoint=False)) * 1e-3
+    corr, prev = np.zeros(400), np.zeros(400)
+    learning.end_period(corr, shape.copy(), prev, 5, 0.5, 1.0, 3e-3)
+    learned = corr.copy()
+    # the same error again: it repeats (rho 1, hand: the correlation of a signal with itself)
+    rho = learning.end_period(corr, shape.copy(), prev, 5, 0.5, 1.0, 3e-3)
+    assert rho == pytest.approx(1.0, abs=1e-12)
+    # the error turned: the last correction overshot; nothing is added, the gain is halved
+    before = corr.copy()
+    rho = learning.end_period(corr, -shape, prev, 5, 0.5, 1.0, 3e-3)
+    assert rho == pytest.approx(-1.0, abs=1e-12)
+    assert np.allclose(corr, learning.average(before, 5), rtol=0, atol=1e-18)
+    assert np.abs(learned).max() > 0.4e-3  # the first period did learn (0.5 x 1 mm, averaged)
+    assert learning.next_gain(0.5, -0.3, 0.5) == 0.25
+    # back up by half while the error repeats, never above the set gain
+    assert learning.next_gain(0.25, 0.9, 0.5) == 0.375
+    assert learning.next_gain(0.375, 0.9, 0.5) == 0.5
+    assert learning.next_gain(0.25, 0.2, 0.5) == 0.25  # mostly noise: kept
 
 
 def test_a_slot_is_the_phase_in_the_period_rounded_to_a_sample():
@@ -95,6 +121,41 @@ def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(cod
     assert plain > 3 * BOUND_1_20_MM
     assert learned < 3 * BOUND_1_20_MM
     assert learned < 0.7 * plain
+
+
+def amsfc_err_mm(**values) -> tuple[float, float]:
+    """AM-SFC's Err_track (mm) over periods 7-9 without and with learning (seed 0)."""
+    p = with_values(params.load(), {"experiment.warmup_periods": 6} | values)
+    plain = TrackingRun(p, control.AMSFC).run()["err_mm"]
+    return plain, TrackingRun(with_values(p, {"controller.learn": True}), control.AMSFC).run()[
+        "err_mm"
+    ]
+
+
+def test_an_error_that_does_not_repeat_is_not_learned():
+    """9 +- 1 mm, 1/40 Hz, 0.4 kg: AM-SFC's error there is half an oscillation of the loop at
+    0.1-0.2 Hz, not locked to the period. Learned at the full gain it grew (the last stop's
+    sweep: +66 % on AM-SFC alone); weighted by the share that repeats, learning lowers it
+    (0.078 -> 0.069 mm, docs/design.md). Fails without the weighting (0.097 mm, tried)."""
+    plain, learned = amsfc_err_mm(
+        **{
+            "reference.offset_mm": 9.0,
+            "reference.amplitude_mm": 1.0,
+            "reference.frequency_hz": 1 / 40,
+            "plant.load_kg": 0.4,
+        }
+    )
+    assert learned < plain
+
+
+def test_a_gain_that_overshoots_is_halved_until_the_learning_converges():
+    """Three times the default gain at 1/30 Hz, 0.5 kg: each correction overshoots the last.
+    Halved at each overshoot, the learning still lowers AM-SFC's error (0.053 -> 0.039 mm,
+    docs/design.md); at the fixed gain it raised it (0.069 mm, tried)."""
+    plain, learned = amsfc_err_mm(
+        **{"reference.frequency_hz": 1 / 30, "controller.learn_gain": 1.5}
+    )
+    assert learned < 0.85 * plain
 
 
 def u_jump_at_switch_off(bumpless_s: float, t_s: float) -> float:
