@@ -112,7 +112,7 @@ def test_the_correction_is_kept_for_new_gains_and_forgotten_for_a_new_reference_
 
 @pytest.mark.parametrize("code", [control.FB, control.AMSFC])
 def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(code):
-    """Six periods learned at 1/20 Hz, 0.5 kg (Table 2's middle row): FB 0.284 -> 0.056 mm,
+    """Six periods learned at 1/20 Hz, 0.5 kg (Table 2's middle row): FB 0.284 -> 0.064 mm,
     AM-SFC 0.106 -> 0.046 mm (docs/design.md); without learning both are above three times
     the bound, so the test fails when the learning is switched off."""
     p = with_values(params.load(), {"experiment.warmup_periods": 6})
