@@ -30,8 +30,8 @@ from .params import Controller, Reference
 
 # the longest period learned: 2^17 slots (11 min at 5 ms); a longer reference is not corrected
 MAX_SLOTS = 2**17
-# the gain after an overshoot, and back up while the error repeats (rho above REPEATS); the first
-# values tried (docs/design.md, the sweep with learning), not tuned
+# the gain after an overshoot, and back up while the error repeats (rho above REPEATS): the first
+# values tried (docs/design.md, "What repeats, and an overshoot"), not tuned
 GAIN_DOWN, GAIN_UP, REPEATS = 0.5, 1.5, 0.5
 
 
@@ -110,7 +110,7 @@ class ReferenceLearning:
     def __init__(self, p: Controller, ref: Reference, ts: float):
         self.ts = ts
         self.ref: Reference | None = None
-        self.n, self.corr, self.gain = -1, np.zeros(1), p.learn_gain
+        self.n, self.corr = -1, np.zeros(1)
         self.configure(p, ref)
 
     def configure(self, p: Controller, ref: Reference) -> bool:
@@ -120,9 +120,10 @@ class ReferenceLearning:
         n, self.lead_n, self.half_w = sizes(p, ref, self.ts)
         keep = self.ref == ref and self.n == n
         self.p, self.ref, self.n = p, ref, n
-        self.gain = min(self.gain, p.learn_gain) if keep else p.learn_gain
         dropped = not keep and bool(np.any(self.corr != 0.0))
-        if not keep:
+        if keep:
+            self.gain = min(self.gain, p.learn_gain)  # a lower gain set holds from now
+        else:
             self.reset()
         return dropped
 

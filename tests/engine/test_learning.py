@@ -101,6 +101,7 @@ def test_the_correction_is_kept_for_new_gains_and_forgotten_for_a_new_reference_
     assert np.abs(learn.corr).max() > 0
     learn.configure(with_values(p, {"controller.learn_gain": 0.2}).controller, p.reference)
     assert np.abs(learn.corr).max() > 0
+    assert learn.gain == 0.2  # a lower gain set holds from the next period's end
     q = with_values(p, {"reference.amplitude_mm": 3.0})
     learn.configure(q.controller, q.reference)
     assert np.abs(learn.corr).max() == 0
