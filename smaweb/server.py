@@ -190,6 +190,14 @@ def saturated_loss_lines(snap: dict[str, np.ndarray], in_periods, period_s: floa
     ]
 
 
+def _learn_gain_note(status: dict[str, Any]) -> str:
+    """While the learning's gain is below the one set: how far, and why (engine/learning.py)."""
+    g, g_set = status["learn_gain"], status["learn_gain_set"]
+    if not math.isfinite(g) or g >= g_set:
+        return ""
+    return f"; gain {g:.2f} of {g_set:.2f}, lowered after a correction overshot"
+
+
 def readouts(
     snap: dict[str, np.ndarray],
     track: dict[str, np.ndarray],
@@ -216,6 +224,7 @@ def readouts(
             lines.append(
                 f"Learned correction of r: up to {most * 1e3:.2f} mm, now "
                 f"{snap['r_learn'][-1] * 1e3:+.2f} mm (last {window_s:g} s)"
+                + _learn_gain_note(status)
             )
     lines.append(
         f"t = {status['t_s']:.1f} s, loop rate {status['rate_hz']:.0f} Hz (x{status['speed']:g})"

@@ -212,8 +212,16 @@ def test_while_the_reference_is_learned_the_readouts_say_how_far_it_is_moved():
     snap |= {"u": np.full(n, 0.1), "T_est": np.full(n, 86.0), "T_true": np.full(n, 85.0)}
     snap["r_learn"] = np.linspace(0.0, -0.8e-3, n)
     status = {"rate_hz": 200.0, "speed": 1.0, "t_s": 2.0, "twin": "FB"}
+    status |= {"learn_gain": 0.5, "learn_gain_set": 0.5}
     lines = server.readouts(snap, snap, status, 30.0, 1.0).split("  \n")
     assert "Learned correction of r: up to 0.80 mm, now -0.80 mm (last 30 s)" in lines
+    # the gain halved after an overshoot (engine/learning.py): the line says so
+    status["learn_gain"] = 0.25
+    lines = server.readouts(snap, snap, status, 30.0, 1.0).split("  \n")
+    assert (
+        "Learned correction of r: up to 0.80 mm, now -0.80 mm (last 30 s); "
+        "gain 0.25 of 0.50, lowered after a correction overshot"
+    ) in lines
 
 
 def test_where_the_compensation_loses_on_a_saturated_current_the_readouts_say_why():

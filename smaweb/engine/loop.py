@@ -131,6 +131,7 @@ class Published:
     stop: bool = False
     fault: bool = False
     error: dict | None = None
+    learn_gain: float = NAN  # the learning's gain now (controller.learn; nan: off)
 
 
 class Engine:
@@ -273,6 +274,8 @@ class Engine:
             "twin_p50_s": pct(s["twin_compute"], 50),
             "fault": pub.fault,
             "error": pub.error,
+            "learn_gain": pub.learn_gain,
+            "learn_gain_set": p.controller.learn_gain,
             "scheduling": self.scheduling,
             "twin": self._twin_kind(),
             "twin_error": self.twin_error,
@@ -352,6 +355,7 @@ class Engine:
             self.closed_loop.stop,
             self.closed_loop.law.fault,
             self.error,
+            self.closed_loop.learning.gain if self.closed_loop.learning.n > 0 else NAN,
         )
 
     def _step(self, deadline: float, start: float) -> bool:

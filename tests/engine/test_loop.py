@@ -287,3 +287,18 @@ def test_telemetry_ring_buffer_wraps_and_copies():
     assert tel.snapshot(2)["b"].tolist() == [-5, -6]
     tel.clear()
     assert tel.snapshot()["a"].size == 0
+
+
+def test_the_status_gives_the_learnings_gain_while_it_learns():
+    """controller.learn: the gain now (engine/learning.py halves it after an overshoot), beside
+    the gain set; nan while learning is off."""
+    eng, _ = fake_engine()
+    eng.run_for(0.1)
+    assert np.isnan(eng.status()["learn_gain"])
+    eng.submit(Command("set", {"controller.learn": True, "controller.learn_gain": 0.4}))
+    eng.run_for(0.1)
+    st = eng.status()
+    assert st["learn_gain"] == 0.4 and st["learn_gain_set"] == 0.4  # nothing overshot yet
+    eng.closed_loop.learning.gain = 0.1  # as after two halvings
+    eng.run_for(0.1)
+    assert eng.status()["learn_gain"] == 0.1
