@@ -31,7 +31,7 @@ from .params import Controller, Reference
 # the longest period learned: 2^17 slots (11 min at 5 ms); a longer reference is not corrected
 MAX_SLOTS = 2**17
 # the gain after an overshoot, and back up while the error repeats (rho above REPEATS): the first
-# values tried (docs/design.md, "What repeats, and an overshoot"), not tuned
+# values tried; the others measured change little (docs/design.md, "What repeats, and an overshoot")
 GAIN_DOWN, GAIN_UP, REPEATS = 0.5, 1.5, 0.5
 
 
