@@ -111,26 +111,22 @@ def test_the_correction_is_kept_for_new_gains_and_forgotten_for_a_new_reference_
     assert learn.correct(1.0, 1e-3, 0.0, True) == 0.0
 
 
+def err_mm_plain_and_learned(code: int, values: dict | None = None) -> tuple[float, float]:
+    """The law's Err_track (mm) over periods 7-9 without and with learning (seed 0)."""
+    p = with_values(params.load(), {"experiment.warmup_periods": 6} | (values or {}))
+    learned = with_values(p, {"controller.learn": True})
+    return TrackingRun(p, code).run()["err_mm"], TrackingRun(learned, code).run()["err_mm"]
+
+
 @pytest.mark.parametrize("code", [control.FB, control.AMSFC])
 def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(code):
     """Six periods learned at 1/20 Hz, 0.5 kg (Table 2's middle row): FB 0.284 -> 0.064 mm,
     AM-SFC 0.106 -> 0.046 mm (docs/design.md); without learning both are above three times
     the bound, so the test fails when the learning is switched off."""
-    p = with_values(params.load(), {"experiment.warmup_periods": 6})
-    plain = TrackingRun(p, code).run()["err_mm"]
-    learned = TrackingRun(with_values(p, {"controller.learn": True}), code).run()["err_mm"]
+    plain, learned = err_mm_plain_and_learned(code)
     assert plain > 3 * BOUND_1_20_MM
     assert learned < 3 * BOUND_1_20_MM
     assert learned < 0.7 * plain
-
-
-def amsfc_err_mm(**values) -> tuple[float, float]:
-    """AM-SFC's Err_track (mm) over periods 7-9 without and with learning (seed 0)."""
-    p = with_values(params.load(), {"experiment.warmup_periods": 6} | values)
-    plain = TrackingRun(p, control.AMSFC).run()["err_mm"]
-    return plain, TrackingRun(with_values(p, {"controller.learn": True}), control.AMSFC).run()[
-        "err_mm"
-    ]
 
 
 def test_an_error_that_does_not_repeat_is_not_learned():
@@ -138,14 +134,13 @@ def test_an_error_that_does_not_repeat_is_not_learned():
     0.1-0.2 Hz, not locked to the period. Learned at the full gain it grew (the last stop's
     sweep: +66 % on AM-SFC alone); weighted by the share that repeats, learning lowers it
     (0.078 -> 0.069 mm, docs/design.md). Fails without the weighting (0.097 mm, tried)."""
-    plain, learned = amsfc_err_mm(
-        **{
-            "reference.offset_mm": 9.0,
-            "reference.amplitude_mm": 1.0,
-            "reference.frequency_hz": 1 / 40,
-            "plant.load_kg": 0.4,
-        }
-    )
+    small_slow = {
+        "reference.offset_mm": 9.0,
+        "reference.amplitude_mm": 1.0,
+        "reference.frequency_hz": 1 / 40,
+        "plant.load_kg": 0.4,
+    }
+    plain, learned = err_mm_plain_and_learned(control.AMSFC, small_slow)
     assert learned < plain
 
 
@@ -153,9 +148,8 @@ def test_a_gain_that_overshoots_is_halved_until_the_learning_converges():
     """Three times the default gain at 1/30 Hz, 0.5 kg: each correction overshoots the last.
     Halved at each overshoot, the learning still lowers AM-SFC's error (0.053 -> 0.039 mm,
     docs/design.md); at the fixed gain it raised it (0.069 mm, tried)."""
-    plain, learned = amsfc_err_mm(
-        **{"reference.frequency_hz": 1 / 30, "controller.learn_gain": 1.5}
-    )
+    too_high = {"reference.frequency_hz": 1 / 30, "controller.learn_gain": 1.5}
+    plain, learned = err_mm_plain_and_learned(control.AMSFC, too_high)
     assert learned < 0.85 * plain
 
 
