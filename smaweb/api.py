@@ -23,7 +23,7 @@ from .engine import control, metrics
 from .engine import params as params_mod
 from .engine.closedloop import ClosedLoop
 from .engine.params import Params, to_dict
-from .engine.plant import SimulatedPlant
+from .engine.plant import SimulatedPlant, told_the_load
 from .engine.reference import period_s
 from .engine.telemetry import BY_NAME, NO_TRUTH, STEP, TRUTH
 from .studies.experiments import CONTROLLER_KEYS, format_table
@@ -76,7 +76,10 @@ def plant(p: Params) -> SimulatedPlant:
 
 def controller(p: Params, the_plant=None) -> ClosedLoop:
     """The active model (the Kalman filter) and the control law of ``p`` around ``the_plant``
-    (default: :func:`plant`); ``.step()`` runs one period and returns its record."""
+    (default: :func:`plant`, whose load a stress-aware model is then told: ``told_the_load``);
+    ``.step()`` runs one period and returns its record."""
+    if the_plant is None:
+        p = told_the_load(p)
     return ClosedLoop(p, the_plant if the_plant is not None else plant(p), steady=True)
 
 

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..engine.params import ParamError, with_values
 from ..recording.format import RecordingError, TooLong, sidecar_path
 from ..recording.reader import read_excitation
 from ..studies import identify, noise_fit
@@ -31,7 +32,7 @@ def check_outputs(args) -> None:
     inputs = {
         "the recording": Path(args.recording),
         "the recording's sidecar": sidecar_path(args.recording),
-    }
+    } | {f"--other-load {v}": Path(v.partition("=")[2]) for v in args.other_load}
     checks.distinct(outputs, inputs)
 
 
@@ -61,6 +62,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="start values: the parameters (default) or the paper's (Sec. IV-A)",
     )
     p.add_argument(
+        "--other-load",
+        metavar="KG=RECORDING",
+        action="append",
+        default=[],
+        help="a recording of the same wire under another load M_L (kg): its triangle fits how "
+        "the bands and the stroke move with the load (C_A, C_M, sigma_d; repeatable)",
+    )
+    p.add_argument(
         "--no-q",
         dest="tune_q",
         action="store_false",
@@ -75,16 +84,38 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def other_loads(values: list[str], p) -> list[tuple[float, str]]:
+    """``--other-load KG=RECORDING`` as (load, path), each load one nominal.load_kg takes."""
+    out = []
+    for v in values:
+        kg, sep, path = v.partition("=")
+        if not sep or not path:
+            raise checks.UsageError(f"--other-load {v!r}: give KG=RECORDING, e.g. 0.8=w08.csv")
+        try:
+            load = with_values(p, {"nominal.load_kg": float(kg)}).nominal.load_kg
+        except (ValueError, ParamError) as e:
+            raise checks.UsageError(f"--other-load {v!r}: the load: {e}") from None
+        if load == p.nominal.load_kg:
+            raise checks.UsageError(
+                f"--other-load {v!r}: the recording's own load (nominal.load_kg); give another"
+            )
+        out.append((load, path))
+    return out
+
+
 def main(args) -> int:
     p = config.build_params(args)
     check_outputs(args)
+    others = other_loads(args.other_load, p)
     wall = time.perf_counter()
     if args.start == "paper":
         p = identify.paper_start(p)
     log = lambda line: print(line, flush=True)  # noqa: E731
     try:
-        rec = read_excitation(args.recording, None if args.yes else MAX_SAMPLES)
+        limit = None if args.yes else MAX_SAMPLES
+        rec = read_excitation(args.recording, limit)
         identify.check_record(rec, p)
+        at_loads = tuple((load, read_excitation(path, limit)) for load, path in others)
     except TooLong as e:
         print(
             f"smaweb identify: {e}, the most it takes without --yes (twice the default "
@@ -104,7 +135,7 @@ def main(args) -> int:
         f"{rec.n * rec.ts:.0f} s; start: {args.start}"
     )
     try:
-        res = identify.identify(rec, p, log=log)
+        res = identify.identify(rec, p, others=at_loads, log=log)
         q = None
         if args.tune_q:
             q = noise_fit.fit(rec, dataclasses.replace(p, nominal=res.result), log=log)

@@ -71,7 +71,7 @@ from . import control
 from . import params as params_mod
 from .closedloop import ClosedLoop
 from .params import Params
-from .plant import PlantInterface, SimulatedPlant
+from .plant import PlantInterface, SimulatedPlant, told_the_load
 from .telemetry import NO_LINK, NO_TRUTH, NO_TWIN, Link, RingBuffer, Timing, capacity_for
 from .twin import Twin
 
@@ -149,6 +149,7 @@ class Engine:
     ):
         self.plant = plant if plant is not None else SimulatedPlant(p)
         self.simulated = self.plant.truth() is not None
+        p = self._told(p)
         self.time_fn, self.sleep_fn = time_fn, sleep_fn
         self._p = p
         # the current cap and the cut-off can be lowered while it runs, never raised
@@ -467,8 +468,14 @@ class Engine:
         if self.paused:
             self._pending_steps += 1 if n is None else int(n)
 
+    def _told(self, p: Params) -> Params:
+        """On the simulated plant a stress-aware model is told its load (``told_the_load``)."""
+        return told_the_load(p) if self.simulated else p
+
     def _set(self, values: dict[str, Any]) -> None:
         new = params_mod.with_values(self._p, values)
+        if "plant.load_kg" in values:  # a new load hung: the model is told it, as at the start
+            new = self._told(new)
         old = self._p
         for key, limit in self.limits.items():  # the hardware limits the engine started with
             section, _, name = key.partition(".")

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from . import sma, wire
-from .params import Params
+from .params import Params, with_values
 from .telemetry import Truth
 
 
@@ -115,6 +115,17 @@ class Encoder:
     def sigma_m(self) -> float:
         """Standard deviation of one reading: quantisation (q^2/12) and noise."""
         return math.sqrt(self.step_m**2 / 12.0 + self.noise_m**2)
+
+
+def told_the_load(p: Params) -> Params:
+    """The parameters a run on the simulated plant uses: a stress-aware nominal model
+    (``nominal.stress_aware``) is told the plant's load, as an operator weighs the mass hung
+    (``nominal.follow_plant_load``); a model identified at one load keeps the load it was
+    identified at, since it does not know what a load changes."""
+    n = p.nominal
+    if not (n.stress_aware and n.follow_plant_load) or n.load_kg == p.plant.load_kg:
+        return p
+    return with_values(p, {"nominal.load_kg": p.plant.load_kg})
 
 
 class SimulatedPlant:

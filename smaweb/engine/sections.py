@@ -47,6 +47,39 @@ class Nominal:
     e_martensite_pa: float = key(
         2.02447e9, "Pa", 0, 1e12, "effective martensite modulus E_M (identified)", lo_open=True
     )
+    stress_aware: bool = key(
+        True, "bool", doc="the bands and the stroke move with load_kg (sma.at_load)"
+    )
+    follow_plant_load: bool = key(
+        True, "bool", doc="on the simulated plant, a stress-aware model is told its load"
+    )
+    stress_ref_kg: float = key(
+        0.5, "kg", 0, 100, "load at which As .. Mf and E_M were identified", lo_open=True
+    )
+    clausius_a_mpa_per_c: float = key(
+        12.3033,
+        "MPa/degC",
+        0,
+        1000,
+        "Clausius-Clapeyron slope C_A of As, Af (identified)",
+        lo_open=True,
+    )
+    clausius_m_mpa_per_c: float = key(
+        8.75544,
+        "MPa/degC",
+        0,
+        1000,
+        "Clausius-Clapeyron slope C_M of Ms, Mf (identified)",
+        lo_open=True,
+    )
+    detwin_mpa: float = key(
+        26.7582,
+        "MPa",
+        0,
+        1000,
+        "stress scale of the stroke's detwinned share (identified)",
+        lo_open=True,
+    )
 
 
 @dataclass(frozen=True)

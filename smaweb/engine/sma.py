@@ -56,11 +56,45 @@ def heat_coefficients(n: Nominal) -> tuple[float, float]:
     return -n.hc_w_m2k * perimeter / (m * n.cp_j_kgk), n.resistance_ohm_m / (m * n.cp_j_kgk)
 
 
-def nominal_wire(n: Nominal) -> Wire:
-    """The controller's nominal model: the load and ambient it assumes, no mismatch."""
-    A1, B1 = heat_coefficients(n)
+def stress_mpa(load_kg: float, n: Nominal) -> float:
+    """The dead load's stress in the wire, MPa."""
+    return load_kg * G / wire_area(n) / STRESS_PA_PER_MPA
+
+
+def detwinned_share(sigma_mpa: float, n: Nominal) -> float:
+    """1 - exp(-sigma / detwin_mpa): the share of the martensite a stress detwins."""
+    return 1.0 - math.exp(-sigma_mpa / n.detwin_mpa)
+
+
+def at_load(n: Nominal) -> tuple[float, float, float, float]:
+    """(dA, dM, K_M, I) of the nominal model under ``load_kg`` (``stress_aware``).
+
+    The parameters were identified at ``stress_ref_kg``. Under another load the bands move by
+    Clausius-Clapeyron, dT = d sigma / C (C_A for As, Af; C_M for Ms, Mf), as the wire's do. The
+    stroke of (1)-(5) between the hot and the cold wire is M_L g (1/K_M - 1/K_A); the wire's is
+    carried by the martensite the load detwins, so the stroke is scaled by the detwinned share
+    1 - exp(-sigma / detwin_mpa) against its value at the reference load, and K_M is the
+    stiffness that gives that stroke. I = J/r^2 + M_L moves with the load. At the reference
+    load (or with ``stress_aware`` off) these are the identified values exactly."""
     kA, kM = stiffness_pair(n)
-    I = n.inertia_kg
+    if not n.stress_aware or n.load_kg == n.stress_ref_kg:
+        return 0.0, 0.0, kM, n.inertia_kg
+    s, s_ref = stress_mpa(n.load_kg, n), stress_mpa(n.stress_ref_kg, n)
+    dA = (s - s_ref) / n.clausius_a_mpa_per_c
+    dM = (s - s_ref) / n.clausius_m_mpa_per_c
+    stroke_ref = n.stress_ref_kg * G * (1.0 / kM - 1.0 / kA)
+    stroke = stroke_ref * detwinned_share(s, n) / detwinned_share(s_ref, n)
+    kM_load = 1.0 / (1.0 / kA + stroke / (n.load_kg * G))
+    I = max(n.inertia_kg + n.load_kg - n.stress_ref_kg, n.load_kg)
+    return dA, dM, kM_load, I
+
+
+def nominal_wire(n: Nominal) -> Wire:
+    """The controller's nominal model: the load and ambient it assumes, no mismatch; with
+    ``stress_aware``, its bands and stroke at that load (``at_load``)."""
+    A1, B1 = heat_coefficients(n)
+    kA, _ = stiffness_pair(n)
+    dA, dM, kM, I = at_load(n)
     return Wire(
         A1=A1,
         B1=B1,
@@ -70,9 +104,9 @@ def nominal_wire(n: Nominal) -> Wire:
         delta=n.strain_max * n.wire_length_m,
         g_I=n.load_kg * G / I,
         aA=6.2 / (n.af_c - n.as_c),
-        cA=(n.af_c + n.as_c) / 2,
+        cA=(n.af_c + n.as_c) / 2 + dA,
         aM=6.2 / (n.ms_c - n.mf_c),
-        cM=(n.ms_c + n.mf_c) / 2,
+        cM=(n.ms_c + n.mf_c) / 2 + dM,
         T_amb=n.ambient_c,
         I=I,
     )

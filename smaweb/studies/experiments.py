@@ -17,7 +17,7 @@ import numpy as np
 from ..engine import compiled, control, metrics
 from ..engine.closedloop import ClosedLoop
 from ..engine.params import ParamError, Params, with_values
-from ..engine.plant import SimulatedPlant
+from ..engine.plant import SimulatedPlant, told_the_load
 from . import predict
 
 TABLE1_HZ = (1 / 50, 1 / 20, 1 / 15)  # Table 1 / Fig. 6
@@ -63,7 +63,7 @@ class OpenLoopRun:
         return run_periods(self.p) / self.frequency_hz
 
     def run(self) -> dict:
-        p, f = self.p, self.frequency_hz
+        p, f = told_the_load(self.p), self.frequency_hz
         n, warm = run_steps(p, f)
         u = np.array([sine_current(k * p.loop.ts_s, f, p) for k in range(n)])
         if self.compiled:
@@ -86,7 +86,8 @@ class OpenLoopRun:
 
     def stepped(self, u: np.ndarray):
         """(t, y, d_model, z1_prior) columns and the active predictor by ``ClosedLoop.step``."""
-        loop = ClosedLoop(self.p, SimulatedPlant(self.p), steady=True)
+        p = told_the_load(self.p)
+        loop = ClosedLoop(p, SimulatedPlant(p), steady=True)
         cols = np.empty((u.size, 4))
         log = predict.Log(u.size)
         for k in range(u.size):
@@ -111,7 +112,7 @@ class TrackingRun:
         return run_periods(self.p) / self.p.reference.frequency_hz
 
     def run(self) -> dict:
-        p = with_values(self.p, CONTROLLER_KEYS[self.controller])
+        p = told_the_load(with_values(self.p, CONTROLLER_KEYS[self.controller]))
         n, warm = run_steps(p, p.reference.frequency_hz)
         run = compiled.tracking_columns if self.compiled else compiled.stepped_columns
         cols = run(p, n, self.f3_gain)

@@ -56,6 +56,9 @@ FIELDS = {
     "cp": "cp_j_kgk",
     "c": "c_ns_m",
     "I": "inertia_kg",
+    "C_A": "clausius_a_mpa_per_c",
+    "C_M": "clausius_m_mpa_per_c",
+    "sigma_d": "detwin_mpa",
 }
 UNITS = {
     "As": "degC",
@@ -69,9 +72,14 @@ UNITS = {
     "cp": "J/(kg K)",
     "c": "N s/m",
     "I": "kg",
+    "C_A": "MPa/degC",
+    "C_M": "MPa/degC",
+    "sigma_d": "MPa",
 }
 STATIC = ("As", "Af", "Ms", "Mf", "hc", "E_A", "E_M", "Delta")
 DYNAMIC = ("cp", "c", "I")
+# phase 3: how the bands and the stroke move with the load, from triangles at other loads
+STRESS = ("C_A", "C_M", "sigma_d")
 Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 REL_STEP = 1e-6  # forward-difference step on the scaled parameters theta = value / start
 MIN_VALID = 10  # valid position samples a phase needs at least (read_excitation's 10 samples)
@@ -95,6 +103,11 @@ PAPER_START = {
     "I": 0.5,
     "Delta": 0.04,
     "E_A": 75e9,
+    # phase 3, which the paper does not have: NiTi's Clausius-Clapeyron slopes (Brinson) and the
+    # detwinning stress Dynalloy designs for (70 MPa = 3 sigma_d), docs/parameters.md
+    "C_A": 13.8,
+    "C_M": 8.0,
+    "sigma_d": 23.4,
 }
 Q_START = {"q_f1": 1e-4, "q_f2": 1e-3, "q_f3": 2e-3}  # the hand-picked random walks before
 
@@ -167,6 +180,23 @@ class Problem:
             t[j] += REL_STEP
             J[:, j] = (self.residuals(t) - r0) / REL_STEP
         return J
+
+
+class Stacked:
+    """Several problems on the same coordinates as one: their residuals one after the other."""
+
+    def __init__(self, problems: list[Problem]):
+        self.problems, self.coords = problems, problems[0].coords
+
+    @property
+    def sims(self) -> int:
+        return sum(q.sims for q in self.problems)
+
+    def residuals(self, z) -> np.ndarray:
+        return np.concatenate([q.residuals(z) for q in self.problems])
+
+    def jacobian(self, z, r0=None) -> np.ndarray:
+        return np.vstack([q.jacobian(z) for q in self.problems])
 
 
 @dataclass
@@ -258,6 +288,11 @@ class Identification:
     err_start: dict[str, float]  # Err_model (20) per band of the start model, m
     err_fit: dict[str, float]  # ... of the identified model, m
     joint: dict[str, object]
+    # Err_model (20) per band at each other load (phase 3), the identified model told the
+    # load: (without the stress terms, with them), m
+    at_loads: dict[float, tuple[dict[str, float], dict[str, float]]] = dataclasses.field(
+        default_factory=dict
+    )
 
     def values(self) -> dict[str, float]:
         return {k: getattr(self.result, FIELDS[k]) for k in FIELDS}
@@ -278,6 +313,7 @@ HELD_WHY = {
     "I": "not identifiable: the mechanics are quasi-static (the load's mass, weighed)",
 }
 HELD = tuple(HELD_WHY)
+NO_OTHER_LOAD = "needs recordings at other loads (smaweb identify --other-load)"
 
 
 def rescaled(n: Nominal, k: float) -> Nominal:
@@ -331,17 +367,29 @@ def check_record(rec: ExcitationRecord, p: Params) -> None:
 
 
 def identify(
-    rec: ExcitationRecord, p: Params, *, rounds: int = 6, tol: float = 1e-5, log=_quiet
+    rec: ExcitationRecord,
+    p: Params,
+    *,
+    others: tuple[tuple[float, ExcitationRecord], ...] = (),
+    rounds: int = 6,
+    tol: float = 1e-5,
+    log=_quiet,
 ) -> Identification:
-    """The paper's two phases with hc held at its start value (see the module docstring).
+    """The paper's two phases with hc held at its start value (see the module docstring), at
+    the recording's load ``nominal.load_kg``; then, given ``others`` (load in kg, recording of
+    the same wire under it), phase 3 on their triangles: C_A, C_M and sigma_d of
+    ``sma.at_load``, with ``stress_aware`` on.
 
     Phase 1 fits (As, Af, Ms, Mf) on the triangle with cp, c, I held; phase 2 fits (cp, c, I)
     on the sines with the static ones held. Each phase holds what the other fits, so the pair
     is repeated (block coordinate descent) until no parameter moves by more than ``tol``
-    relative, at most ``rounds`` times.
+    relative, at most ``rounds`` times. Phases 1 and 2 run at the reference load, where phase
+    3's parameters do nothing, so phase 3 moves nothing they fitted.
     """
     n_sub = p.plant.substeps
     check_record(rec, p)
+    for _, other in others:
+        check_record(other, p)
     m1, m2 = phase_masks(rec, p)
     if not m1.any() or not m2.any():
         raise IdentificationError("the recording needs both the triangle (phase 1) and the sines")
@@ -352,7 +400,12 @@ def identify(
         (free_static, m1, upto1, "phase 1 (static, triangle)"),
         (free_dynamic, m2, rec.n, "phase 2 (dynamic, sines)"),
     )
-    n, phases = p.nominal, []
+    n = dataclasses.replace(
+        p.nominal,
+        stress_ref_kg=p.nominal.load_kg,
+        stress_aware=p.nominal.stress_aware or bool(others),
+    )
+    phases = []
     for r in range(1, rounds + 1):
         before = np.array([getattr(n, FIELDS[k]) for k in FIELDS])
         for names, mask, upto, what in plan:
@@ -362,12 +415,41 @@ def identify(
         after = np.array([getattr(n, FIELDS[k]) for k in FIELDS])
         if np.max(np.abs(after / before - 1.0)) < tol:
             break
+    final = phases[-len(plan) :]  # the last round's phases hold the values returned
+    if others:
+        ph = fit_phase(stress_problem(n, others, p), stress_label(others), log)
+        n = with_fit(n, dict(zip(STRESS, ph.values, strict=True)))
+        final.append(ph)
     bands = band_labels(rec, p)
     err_start = err_model(rec, simulate(p.nominal, rec.u, rec.ts, n_sub), bands)
     err_fit = err_model(rec, simulate(n, rec.u, rec.ts, n_sub), bands)
     joint = joint_check(rec, n, n_sub)
-    final = phases[-len(plan) :]  # the last round's phases hold the values returned
-    return Identification(p.nominal, n, final, r, err_start, err_fit, joint)
+    at_loads = {}  # Err_model per band at each other load, without and with the stress terms
+    for load, other in others:
+        b = band_labels(other, p)
+        told = dataclasses.replace(n, load_kg=load)
+        blind = simulate(dataclasses.replace(told, stress_aware=False), other.u, other.ts, n_sub)
+        aware = simulate(told, other.u, other.ts, n_sub)
+        at_loads[load] = (err_model(other, blind, b), err_model(other, aware, b))
+    return Identification(p.nominal, n, final, r, err_start, err_fit, joint, at_loads)
+
+
+def stress_label(others) -> str:
+    return f"phase 3 (stress, triangles at {', '.join(f'{m:g}' for m, _ in others)} kg)"
+
+
+def stress_problem(n: Nominal, others, p: Params) -> Stacked:
+    """Phase 3's residuals: the model told each other load, on that recording's triangle."""
+    problems = []
+    for load, other in others:
+        m3 = phase_masks(other, p)[0] & np.isfinite(other.position)
+        if not m3.any():
+            raise IdentificationError(f"the recording at {load:g} kg has no triangle (phase 1)")
+        upto = int(np.flatnonzero(m3)[-1]) + 1
+        problems.append(
+            Problem(other, dataclasses.replace(n, load_kg=load), STRESS, m3, p.plant.substeps, upto)
+        )
+    return Stacked(problems)
 
 
 def joint_check(rec: ExcitationRecord, n: Nominal, n_sub: int) -> dict[str, object]:
@@ -377,7 +459,7 @@ def joint_check(rec: ExcitationRecord, n: Nominal, n_sub: int) -> dict[str, obje
     value s means that a 1 % move along its direction changes the position by 0.01 s / sqrt(m)
     rms; compare with the noise.
     """
-    names = tuple(FIELDS)
+    names = tuple(k for k in FIELDS if k not in STRESS)  # phase 3's do nothing at this load
     prob = Problem(rec, n, names, np.ones(rec.n, dtype=bool), n_sub, rec.n)
     z = np.ones(len(names))
     r = prob.residuals(z)
@@ -398,17 +480,22 @@ def joint_check(rec: ExcitationRecord, n: Nominal, n_sub: int) -> dict[str, obje
 def report_lines(res: Identification) -> list[str]:
     """The printed result: each parameter with its 95 % interval, Err_model per band."""
     ci, v = res.ci(), res.values()
-    out = [f"{'param':<6}{'unit':<11}{'start':>11}{'identified':>13}   95 % interval"]
+    out = [f"{'param':<8}{'unit':<11}{'start':>11}{'identified':>13}   95 % interval"]
     for k in FIELDS:
-        iv = f"held: {HELD_WHY.get(k, 'held')}"
+        iv = f"held: {HELD_WHY.get(k, NO_OTHER_LOAD if k in STRESS else 'held')}"
         if ci[k] is not None:
             iv = f"[{ci[k][0]:.6g}, {ci[k][1]:.6g}]"
         out.append(
-            f"{k:<6}{UNITS[k]:<11}{getattr(res.start, FIELDS[k]):>11.6g}{v[k]:>13.6g}   {iv}"
+            f"{k:<8}{UNITS[k]:<11}{getattr(res.start, FIELDS[k]):>11.6g}{v[k]:>13.6g}   {iv}"
         )
     out.append(f"Err_model (20) per band, mm: {'start':>10} {'identified':>11}")
     for band, e in res.err_fit.items():
         out.append(f"  {band:<27}{1e3 * res.err_start[band]:>11.4f} {1e3 * e:>11.4f}")
+    for load, (before, after) in res.at_loads.items():
+        title = f"Err_model (20), told {load:g} kg:"
+        out.append(f"{title:<29}{'blind':>10} {'aware':>11}")
+        for band, e in after.items():
+            out.append(f"  {band:<27}{1e3 * before[band]:>11.4f} {1e3 * e:>11.4f}")
     j = res.joint
     w = ", ".join(f"{k} {x:+.2f}" for k, x in j["weakest_direction"].items() if abs(x) > 0.01)
     out.append(
@@ -437,6 +524,10 @@ def to_json(res: Identification, recording: str) -> dict:
     out["Err_model"] = {
         b: {"start_m": res.err_start[b], "identified_m": e} for b, e in res.err_fit.items()
     }
+    out["Err_model_at_loads"] = {
+        f"{load:g} kg": {b: {"blind_m": blind[b], "aware_m": e} for b, e in aware.items()}
+        for load, (blind, aware) in res.at_loads.items()
+    }
     out["confidence"] = 0.95
     out["held"] = list(HELD)
     out["joint"] = res.joint
@@ -457,7 +548,8 @@ def to_toml(res: Identification, recording: str, q: dict | None = None) -> str:
         value = getattr(res.result, f.name)
         tag = [k for k, name in FIELDS.items() if name == f.name]
         note = f"  # {tag[0]}, identified" if tag and tag[0] not in HELD else ""
-        lines.append(f"{f.name} = {value!r}{note}")
+        text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+        lines.append(f"{f.name} = {text}{note}")
     if q is not None:
         lines += [
             "",

@@ -9,7 +9,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from smaweb.engine import params
+from smaweb.engine import params, sma
 from smaweb.engine.loop import Command, Engine, EngineError
 from smaweb.engine.plant import SimulatedPlant
 from smaweb.engine.telemetry import NAMES, RingBuffer, capacity_for
@@ -302,3 +302,26 @@ def test_the_status_gives_the_learnings_gain_while_it_learns():
     eng.closed_loop.learning.gain = 0.1  # as after two halvings
     eng.run_for(0.1)
     assert eng.status()["learn_gain"] == 0.1
+
+
+def test_on_the_simulated_plant_a_stress_aware_model_is_told_the_load():
+    """nominal.follow_plant_load: at the start and whenever the plant's load changes, the
+    stress-aware model takes it (as an operator tells the model the mass hung); a model load set
+    by hand holds until the load changes again; stress-blind, or with follow_plant_load off, the
+    model keeps its own load. The controller runs the told model (its wire's M_L g / I)."""
+    eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8"]))
+    assert eng.params.nominal.load_kg == 0.8
+    assert eng.closed_loop.wire == sma.nominal_wire(eng.params.nominal)
+    eng.submit(Command("set", {"plant.load_kg": 0.3}))
+    eng.run_for(0.01)
+    assert eng.params.nominal.load_kg == 0.3
+    assert eng.closed_loop.wire.g_I == pytest.approx(0.3 * params.G / 0.3)  # I = J/r^2 + 0.3
+    eng.submit(Command("set", {"nominal.load_kg": 0.6}))
+    eng.run_for(0.01)
+    assert eng.params.nominal.load_kg == 0.6
+    for off in ("nominal.stress_aware=false", "nominal.follow_plant_load=false"):
+        eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8", off]))
+        assert eng.params.nominal.load_kg == 0.5
+        eng.submit(Command("set", {"plant.load_kg": 0.3}))
+        eng.run_for(0.01)
+        assert eng.params.nominal.load_kg == 0.5

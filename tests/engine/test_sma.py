@@ -128,3 +128,35 @@ def test_the_implicit_input_solves_the_end_of_sample_equation():
 
 def test_gravity_constant():
     assert G == 9.80665  # standard gravity (ISO 80000-3)
+
+
+def test_the_stress_aware_model_at_another_load():
+    """``sma.at_load`` (docs/design.md, "A nominal model that knows the load"), by hand: at the
+    reference load the identified model exactly; at 0.8 kg the bands move by d sigma / C with
+    d sigma = 0.3 kg g / A_wire = 59.94 MPa, the hot position is the paper's spring under the
+    new load (Delta - M g / K_A), the cold one is the hot one less the reference stroke scaled
+    by the detwinned share (1 - exp(-sigma / sigma_d)) against its value at the reference, and
+    I = J/r^2 + M_L moves with the load. Stress-blind, only M_L g moves."""
+    n = P.nominal
+    assert n.stress_aware and n.stress_ref_kg == 0.5
+    blind_ref = params.with_values(P, {"nominal.stress_aware": False}).nominal
+    assert sma.nominal_wire(n) == sma.nominal_wire(blind_ref)  # at the reference load
+    assert sma.at_load(n) == (0.0, 0.0, sma.stiffness_pair(n)[1], n.inertia_kg)
+    heavy = params.with_values(P, {"nominal.load_kg": 0.8}).nominal
+    w, area = sma.nominal_wire(heavy), math.pi * 0.25e-3**2 / 4  # the 0.25 mm wire, m^2
+    d_sigma = 0.3 * G / area / 1e6
+    assert d_sigma == pytest.approx(59.94, abs=0.01)
+    assert w.cA - W.cA == pytest.approx(d_sigma / n.clausius_a_mpa_per_c, rel=1e-12)
+    assert w.cM - W.cM == pytest.approx(d_sigma / n.clausius_m_mpa_per_c, rel=1e-12)
+    assert (w.aA, w.aM, w.kA_I * w.I) == pytest.approx((W.aA, W.aM, W.kA_I * W.I), rel=1e-12)
+    assert w.I == pytest.approx(0.8) and w.g_I * w.I == pytest.approx(0.8 * G)
+    hot, cold = (sma.equilibrium(xi, w) for xi in (0.0, 1.0))
+    hot_ref, cold_ref = (sma.equilibrium(xi, W) for xi in (0.0, 1.0))
+    kA = sma.stiffness_pair(n)[0]
+    assert hot == pytest.approx(W.delta - 0.8 * G / kA, rel=1e-12)
+    share = [1 - math.exp(-m * G / area / 1e6 / n.detwin_mpa) for m in (0.8, 0.5)]
+    assert hot - cold == pytest.approx((hot_ref - cold_ref) * share[0] / share[1], rel=1e-12)
+    blind = params.with_values(P, {"nominal.load_kg": 0.8, "nominal.stress_aware": False})
+    wb = sma.nominal_wire(blind.nominal)
+    assert (wb.cA, wb.cM, wb.kM_I, wb.I) == (W.cA, W.cM, W.kM_I, W.I)
+    assert wb.g_I == pytest.approx(0.8 * G / W.I)

@@ -114,6 +114,39 @@ def test_validation_err_model_within_10_percent_of_true_model(recordings, known_
             assert err_fit[band] <= ERR_TOL * e, band
 
 
+# Phase 3's known values: each 6-9 % away from its start (params.Nominal's defaults), both signs.
+STRESS_TRUTH = {"C_A": 11.5, "C_M": 9.4, "sigma_d": 24.5}
+OTHER_LOADS = (0.2, 0.9)  # kg: one on each side of the reference load, 0.5 kg
+
+
+@pytest.fixture(scope="module")
+def at_other_loads(recordings):
+    """Recordings of the same known model under two other loads, and phase 3 on them."""
+    d, fit, _ = recordings
+    others = []
+    for m in OTHER_LOADS:
+        path = d / f"load-{m:g}.csv"
+        argv = ["excite", "--plant", "nominal", "--out", str(path), "--seed", "3"] + SHORT
+        assert main(argv + sets(TRUTH | STRESS_TRUTH) + ["--set", f"nominal.load_kg={m}"]) == 0
+        others += ["--other-load", f"{m:g}={path}"]
+    return run_identify(d, fit, "other_loads", sets({"hc": TRUTH["hc"]}) + others)
+
+
+def test_phase_3_recovers_the_stress_terms_from_two_other_loads(at_other_loads):
+    """C_A, C_M and sigma_d (``sma.at_load``) within 3 % from triangles at 0.2 and 0.9 kg; the
+    model told those loads then predicts them better with the stress terms than without."""
+    out, p_fit = at_other_loads
+    for k, v in STRESS_TRUTH.items():
+        assert out[k]["value"] == pytest.approx(v, rel=TOL), k
+        assert out[k]["ci_low"] <= out[k]["value"] <= out[k]["ci_high"]
+    for k, v in TRUTH.items():  # phases 1 and 2 at the reference load, as without phase 3
+        assert out[k]["value"] == pytest.approx(v, rel=TOL), k
+    assert p_fit.nominal.stress_aware and p_fit.nominal.stress_ref_kg == 0.5
+    for m in OTHER_LOADS:
+        for band, e in out["Err_model_at_loads"][f"{m:g} kg"].items():
+            assert e["aware_m"] < e["blind_m"], (m, band)
+
+
 def test_json_and_toml_outputs(known_hc):
     out, p_fit = known_hc  # params.load accepted the TOML: it is a valid --config
     assert set(identify.FIELDS) <= set(out)
@@ -213,16 +246,24 @@ def test_excite_checks_its_keys(tmp_path):
 
 def test_the_shipped_nominal_model_is_the_documented_identification(tmp_path):
     """params.Nominal and the estimator's q are the output of the command in docs/parameters.md:
-    ``smaweb excite --out wire.csv && smaweb identify wire.csv --start paper --toml ...``
-    on the default plant (seed 0). The defaults are that output rounded to 6 significant digits
-    (q_f3 to 4); Levenberg-Marquardt stops at 1e-7 and Nelder-Mead at 0.05 decades, on
-    a recording that the seed makes the same on every run."""
+    ``smaweb excite --out wire.csv``, the same at Table 3's other loads (``--set
+    plant.load_kg=M``), then ``smaweb identify wire.csv --start paper --toml ... --other-load
+    M=wire-M.csv ...`` on the default plant (seed 0). The defaults are that output rounded to 6
+    significant digits (q_f3 to 4); Levenberg-Marquardt stops at 1e-7 and Nelder-Mead at 0.05
+    decades, on recordings that the seed makes the same on every run."""
     rec, out = tmp_path / "wire.csv", tmp_path / "nominal.toml"
     assert main(["excite", "--out", str(rec)]) == 0
-    assert main(["identify", str(rec), "--start", "paper", "--toml", str(out)]) == 0
+    others = []
+    for m in (0.1, 0.3, 0.8, 1.0):  # Table 3's loads besides the reference
+        path = tmp_path / f"wire-{m:g}.csv"
+        assert main(["excite", "--out", str(path), "--set", f"plant.load_kg={m}"]) == 0
+        others += ["--other-load", f"{m:g}={path}"]
+    assert main(["identify", str(rec), "--start", "paper", "--toml", str(out)] + others) == 0
     got, shipped = config.load(out), params.Params()
     for k, name in identify.FIELDS.items():
         assert getattr(got.nominal, name) == pytest.approx(
             getattr(shipped.nominal, name), rel=1e-5
         ), k
+    assert got.nominal.stress_aware and shipped.nominal.stress_aware
+    assert got.nominal.stress_ref_kg == shipped.nominal.stress_ref_kg == 0.5
     assert got.estimator.q_f3 == pytest.approx(shipped.estimator.q_f3, rel=1e-3)
