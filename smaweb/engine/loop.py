@@ -134,6 +134,10 @@ class Published:
     learn_gain: float = NAN  # the learning's gain now (controller.learn; nan: off)
 
 
+# the changes after which a stress-aware model on the simulated plant is told its load again
+TELLS_THE_LOAD = {"plant.load_kg", "nominal.stress_aware", "nominal.follow_plant_load"}
+
+
 class Engine:
     """The closed loop on a clock, with a command queue and telemetry. See the module doc."""
 
@@ -474,7 +478,7 @@ class Engine:
 
     def _set(self, values: dict[str, Any]) -> None:
         new = params_mod.with_values(self._p, values)
-        if "plant.load_kg" in values:  # a new load hung: the model is told it, as at the start
+        if values.keys() & TELLS_THE_LOAD:  # a new load hung, or a model that takes it
             new = self._told(new)
         old = self._p
         for key, limit in self.limits.items():  # the hardware limits the engine started with

@@ -48,7 +48,7 @@ class Nominal:
         2.02447e9, "Pa", 0, 1e12, "effective martensite modulus E_M (identified)", lo_open=True
     )
     stress_aware: bool = key(
-        True, "bool", doc="the bands and the stroke move with load_kg (sma.at_load)"
+        False, "bool", doc="the bands and the stroke move with load_kg (sma.at_load)"
     )
     follow_plant_load: bool = key(
         True, "bool", doc="on the simulated plant, a stress-aware model is told its load"

@@ -34,4 +34,11 @@ def build(ctx: Context) -> NominalPanel:
             lo, hi = ctx.bounds(key)
             h = gui.add_number(label, float(ctx.get(key)), min=lo, max=hi, step=step)
             fields[key] = bind(ctx, h, key)
+        aware = gui.add_checkbox(
+            "Model knows the load",
+            bool(ctx.get("nominal.stress_aware")),
+            hint="its bands and stroke move with the model load (identified at other loads); "
+            "in simulation it is told the plant's load",
+        )
+        fields["nominal.stress_aware"] = bind(ctx, aware, "nominal.stress_aware")
     return NominalPanel(fields)

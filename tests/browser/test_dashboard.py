@@ -300,3 +300,28 @@ def test_learning_the_reference_lowers_the_error_and_draws_the_learned_reference
             dash.click_checkbox("Learn the reference")
         dash.wait_until(lambda: not dash.checked("Learn the reference"), "learning off")
         dash.select("Speed", "x1")
+
+
+def test_a_model_that_knows_the_load_is_told_the_plants(dash):
+    """The Nominal model panel's Model knows the load (nominal.stress_aware, off by default):
+    stress-blind the model keeps the 0.5 kg it was identified at when the plant's load changes;
+    switched on, it is told the simulated plant's load, and again at each new load hung
+    (nominal.follow_plant_load). The Model load field shows the load the model runs with."""
+    folder = dash.page.get_by_text("Nominal model", exact=True)
+    folder.click()
+    try:
+        dash.click("0.8 kg")
+        dash.wait_sim(0.5)
+        assert dash.number_value("Model load (kg)") == 0.5
+        dash.click_checkbox("Model knows the load")
+        dash.wait_until(lambda: dash.number_value("Model load (kg)") == 0.8, "model told 0.8 kg")
+        dash.click("0.3 kg")
+        dash.wait_until(lambda: dash.number_value("Model load (kg)") == 0.3, "model told 0.3 kg")
+    finally:
+        if dash.checked("Model knows the load"):
+            dash.click_checkbox("Model knows the load")
+        dash.wait_until(lambda: not dash.checked("Model knows the load"), "stress-blind again")
+        dash.click("0.5 kg")
+        dash.set_number("Model load (kg)", 0.5)
+        dash.wait_until(lambda: dash.number_value("Model load (kg)") == 0.5, "model at 0.5 kg")
+        folder.click()

@@ -130,18 +130,15 @@ def test_learning_the_reference_brings_the_loop_within_three_times_the_bound(cod
 
 
 def test_an_error_that_does_not_repeat_is_not_learned():
-    """9 +- 1 mm, 1/40 Hz, 0.4 kg with the stress-blind nominal model (the one identified at
-    0.5 kg alone, ``nominal.stress_aware = false``, as in docs/design.md's diagnosis): AM-SFC's
-    error there is half an oscillation of the loop at 0.1-0.2 Hz, not locked to the period.
-    Learned at the full gain it grew (+66 % on AM-SFC alone over the sweep); weighted by the
-    share that repeats, learning lowers it (0.078 -> 0.069 mm). Fails without the weighting
-    (0.097 mm, tried). With the stress-aware model this loop is another (0.064 mm plain)."""
+    """9 +- 1 mm, 1/40 Hz, 0.4 kg: AM-SFC's error there is half an oscillation of the loop at
+    0.1-0.2 Hz, not locked to the period. Learned at the full gain it grew (the last stop's
+    sweep: +66 % on AM-SFC alone); weighted by the share that repeats, learning lowers it
+    (0.078 -> 0.069 mm, docs/design.md). Fails without the weighting (0.097 mm, tried)."""
     small_slow = {
         "reference.offset_mm": 9.0,
         "reference.amplitude_mm": 1.0,
         "reference.frequency_hz": 1 / 40,
         "plant.load_kg": 0.4,
-        "nominal.stress_aware": False,
     }
     plain, learned = err_mm_plain_and_learned(control.AMSFC, small_slow)
     assert learned < plain

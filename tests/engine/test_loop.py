@@ -305,11 +305,12 @@ def test_the_status_gives_the_learnings_gain_while_it_learns():
 
 
 def test_on_the_simulated_plant_a_stress_aware_model_is_told_the_load():
-    """nominal.follow_plant_load: at the start and whenever the plant's load changes, the
+    """nominal.follow_plant_load: at the start and whenever the plant's load changes, a
     stress-aware model takes it (as an operator tells the model the mass hung); a model load set
     by hand holds until the load changes again; stress-blind, or with follow_plant_load off, the
     model keeps its own load. The controller runs the told model (its wire's M_L g / I)."""
-    eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8"]))
+    aware = "nominal.stress_aware=true"
+    eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8", aware]))
     assert eng.params.nominal.load_kg == 0.8
     assert eng.closed_loop.wire == sma.nominal_wire(eng.params.nominal)
     eng.submit(Command("set", {"plant.load_kg": 0.3}))
@@ -319,8 +320,13 @@ def test_on_the_simulated_plant_a_stress_aware_model_is_told_the_load():
     eng.submit(Command("set", {"nominal.load_kg": 0.6}))
     eng.run_for(0.01)
     assert eng.params.nominal.load_kg == 0.6
-    for off in ("nominal.stress_aware=false", "nominal.follow_plant_load=false"):
-        eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8", off]))
+    eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8"]))  # switched on while it runs
+    assert eng.params.nominal.load_kg == 0.5
+    eng.submit(Command("set", {"nominal.stress_aware": True}))
+    eng.run_for(0.01)
+    assert eng.params.nominal.load_kg == 0.8
+    for off in (["nominal.stress_aware=false"], [aware, "nominal.follow_plant_load=false"]):
+        eng, _ = fake_engine(params.load(sets=["plant.load_kg=0.8", *off]))
         assert eng.params.nominal.load_kg == 0.5
         eng.submit(Command("set", {"plant.load_kg": 0.3}))
         eng.run_for(0.01)

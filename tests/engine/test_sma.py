@@ -137,12 +137,12 @@ def test_the_stress_aware_model_at_another_load():
     new load (Delta - M g / K_A), the cold one is the hot one less the reference stroke scaled
     by the detwinned share (1 - exp(-sigma / sigma_d)) against its value at the reference, and
     I = J/r^2 + M_L moves with the load. Stress-blind, only M_L g moves."""
-    n = P.nominal
-    assert n.stress_aware and n.stress_ref_kg == 0.5
-    blind_ref = params.with_values(P, {"nominal.stress_aware": False}).nominal
-    assert sma.nominal_wire(n) == sma.nominal_wire(blind_ref)  # at the reference load
+    aware = params.with_values(P, {"nominal.stress_aware": True})
+    n = aware.nominal
+    assert n.stress_ref_kg == 0.5 and not P.nominal.stress_aware  # off by default
+    assert sma.nominal_wire(n) == W  # at the reference load, the identified model exactly
     assert sma.at_load(n) == (0.0, 0.0, sma.stiffness_pair(n)[1], n.inertia_kg)
-    heavy = params.with_values(P, {"nominal.load_kg": 0.8}).nominal
+    heavy = params.with_values(aware, {"nominal.load_kg": 0.8}).nominal
     w, area = sma.nominal_wire(heavy), math.pi * 0.25e-3**2 / 4  # the 0.25 mm wire, m^2
     d_sigma = 0.3 * G / area / 1e6
     assert d_sigma == pytest.approx(59.94, abs=0.01)
@@ -156,7 +156,7 @@ def test_the_stress_aware_model_at_another_load():
     assert hot == pytest.approx(W.delta - 0.8 * G / kA, rel=1e-12)
     share = [1 - math.exp(-m * G / area / 1e6 / n.detwin_mpa) for m in (0.8, 0.5)]
     assert hot - cold == pytest.approx((hot_ref - cold_ref) * share[0] / share[1], rel=1e-12)
-    blind = params.with_values(P, {"nominal.load_kg": 0.8, "nominal.stress_aware": False})
+    blind = params.with_values(P, {"nominal.load_kg": 0.8})
     wb = sma.nominal_wire(blind.nominal)
     assert (wb.cA, wb.cM, wb.kM_I, wb.I) == (W.cA, W.cM, W.kM_I, W.I)
     assert wb.g_I == pytest.approx(0.8 * G / W.I)

@@ -100,10 +100,9 @@ def test_default_plant_against_the_papers_tables(all_tables):
         if row["load_kg"] >= 0.3:
             assert row["reduction_pct"] >= 89.0  # Table 3: more than 89 % at every load
         else:
-            # short of the paper's 89 % where the reference is partly out of the wire's reach
-            # (docs/design.md): measured 39.9 %. The stress-aware model, told 0.1 kg, puts the
-            # paper's SFC itself at 3.60 mm (8.66 mm stress-blind), and AM-SFC at 2.17 mm
-            assert row["reduction_pct"] >= 35.0
+            # short of the paper's 89 % (measured 73 %) where the reference is partly out of
+            # the wire's reach (docs/design.md)
+            assert row["reduction_pct"] >= 70.0
     losing = {
         (r["frequency_hz"], r["load_kg"]): r
         for name in ("table2", "table3")
@@ -152,26 +151,11 @@ def broken_rows(data, f3_gain: float, only=None) -> dict:
 
 
 def test_a_flipped_compensation_fails_the_table_test(all_tables):
-    """f3_gain = -1 (the sign of (17) flipped): every row where the right sign wins fails."""
+    """f3_gain = -1 (the sign of (17) flipped): compensation_failures names every row."""
     _, data = all_tables
     broken = broken_rows(data, -1.0)
-
-    def losing(d) -> set:
-        return {
-            (name, r["frequency_hz"], r["load_kg"])
-            for name in ("table2", "table3")
-            for r in d[name]["rows"]
-            if not r["compensation_pct"] > 0.0
-        }
-
-    everything = {
-        (n, r["frequency_hz"], r["load_kg"]) for n in data if n != "table1" for r in data[n]["rows"]
-    }
-    assert len(everything) == 8 and len(losing(data)) == 2  # six rows win with the right sign
-    assert everything - losing(data) <= losing(broken)
-    # 1/10 Hz, where the right sign loses by 6.8 %, fails flipped too; at 0.1 kg, where it loses
-    # by 2.8 %, the flipped sign wins by a little (measured): 7 of the 8 rows fail
-    assert len(losing(broken)) == 7
+    # every row of Tables 2 and 3 (3 + 5), six of which pass with the right sign (above)
+    assert len(compensation_failures(broken)) == 8
 
 
 def test_a_compensation_switched_off_fails_the_table_test(all_tables):

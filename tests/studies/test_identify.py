@@ -264,6 +264,8 @@ def test_the_shipped_nominal_model_is_the_documented_identification(tmp_path):
         assert getattr(got.nominal, name) == pytest.approx(
             getattr(shipped.nominal, name), rel=1e-5
         ), k
-    assert got.nominal.stress_aware and shipped.nominal.stress_aware
+    # the identification switches the stress terms on; the shipped model has them off by
+    # default (docs/design.md, "A nominal model that knows the load", says why)
+    assert got.nominal.stress_aware and not shipped.nominal.stress_aware
     assert got.nominal.stress_ref_kg == shipped.nominal.stress_ref_kg == 0.5
     assert got.estimator.q_f3 == pytest.approx(shipped.estimator.q_f3, rel=1e-3)
