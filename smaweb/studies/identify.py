@@ -418,6 +418,7 @@ def identify(
     final = phases[-len(plan) :]  # the last round's phases hold the values returned
     if others:
         ph = fit_phase(stress_problem(n, others, p), stress_label(others), log)
+        check_range(ph)
         n = with_fit(n, dict(zip(STRESS, ph.values, strict=True)))
         final.append(ph)
     bands = band_labels(rec, p)
@@ -432,6 +433,20 @@ def identify(
         aware = simulate(told, other.u, other.ts, n_sub)
         at_loads[load] = (err_model(other, blind, b), err_model(other, aware, b))
     return Identification(p.nominal, n, final, r, err_start, err_fit, joint, at_loads)
+
+
+def check_range(ph: PhaseResult) -> None:
+    """Refuse a fit outside its keys' ranges: a slope sent towards infinity says the recordings
+    show no shift of the bands with the load (the same wire at the same load, or no load
+    change reaching the wire)."""
+    for k, v in zip(ph.names, ph.values, strict=True):
+        s = spec(f"nominal.{FIELDS[k]}")
+        if not (s["lo"] < v <= s["hi"]):
+            raise IdentificationError(
+                f"{ph.label}: {k} = {v:.6g} {UNITS[k]} is outside ({s['lo']:g}, {s['hi']:g}]: "
+                "the recordings at the other loads do not show the model's bands or stroke "
+                "moving with the load"
+            )
 
 
 def stress_label(others) -> str:

@@ -127,9 +127,22 @@ def at_other_loads(recordings):
     for m in OTHER_LOADS:
         path = d / f"load-{m:g}.csv"
         argv = ["excite", "--plant", "nominal", "--out", str(path), "--seed", "3"] + SHORT
-        assert main(argv + sets(TRUTH | STRESS_TRUTH) + ["--set", f"nominal.load_kg={m}"]) == 0
+        load = ["--set", f"nominal.load_kg={m}", "--set", "nominal.stress_aware=true"]
+        assert main(argv + sets(TRUTH | STRESS_TRUTH) + load) == 0
         others += ["--other-load", f"{m:g}={path}"]
     return run_identify(d, fit, "other_loads", sets({"hc": TRUTH["hc"]}) + others)
+
+
+def test_phase_3_refuses_recordings_that_show_no_load(recordings, capsys):
+    """The same stress-blind model recorded "at another load" (its bands do not move): the
+    slope the fit wants goes towards infinity, and identify says so instead of writing it."""
+    d, fit, _ = recordings
+    path = d / "blind-0.9.csv"
+    argv = ["excite", "--plant", "nominal", "--out", str(path), "--seed", "4"] + SHORT
+    assert main(argv + sets(TRUTH) + ["--set", "nominal.load_kg=0.9"]) == 0
+    argv = ["identify", str(fit), "--no-q", "--other-load", f"0.9={path}"]
+    assert main(argv + sets({"hc": TRUTH["hc"]})) == 2
+    assert "do not show the model's bands or stroke moving with the load" in capsys.readouterr().err
 
 
 def test_phase_3_recovers_the_stress_terms_from_two_other_loads(at_other_loads):
