@@ -17,6 +17,10 @@ Holding cp instead and fitting hc in phase 1 was tried: phase 1 then sets the th
 constant from the slow triangle alone, with c and I still wrong, and the alternation diverged.
 c and I are identifiable when the sines cool the wire into martensite, where K(xi)/c is slow
 (about 0.7 1/s) and the position moves most (hence ``excite.sine_min_a = 0``).
+
+Given recordings of the same wire under other loads (``others``), a third phase fits how the
+model moves with the load (``sma.at_load``: the bands' Clausius-Clapeyron slopes C_A, C_M and
+the stroke's detwinning stress sigma_d) on their triangles together, the model told each load.
 """
 
 from __future__ import annotations
@@ -555,7 +559,8 @@ def to_toml(res: Identification, recording: str, q: dict | None = None) -> str:
     """A [nominal] table that ``--config`` accepts: every nominal key, identified or as used;
     and, with ``q`` (``noise_fit.fit``), an [estimator] table of the q by likelihood."""
     lines = [
-        f"# smaweb identify {recording}: the nominal model fitted by (18), two phases",
+        f"# smaweb identify {recording}: the nominal model fitted by (18), "
+        + ("three phases (the third at other loads)" if res.at_loads else "two phases"),
         f"# {', '.join(HELD)} held at their start values (see smaweb/studies/identify.py)",
         "[nominal]",
     ]
