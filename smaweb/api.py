@@ -80,7 +80,8 @@ def controller(p: Params, the_plant=None) -> ClosedLoop:
     ``.step()`` runs one period and returns its record."""
     if the_plant is None:
         p = told_the_load(p)
-    return ClosedLoop(p, the_plant if the_plant is not None else plant(p), steady=True)
+        the_plant = plant(p)
+    return ClosedLoop(p, the_plant, steady=True)
 
 
 @dataclass(frozen=True)

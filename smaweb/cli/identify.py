@@ -23,8 +23,9 @@ MAX_SAMPLES = 600_000
 WALL_S_PER_SAMPLE = 33.0 / 280_000
 
 
-def check_outputs(args) -> None:
-    """--json and --toml writable, apart, and neither the recording nor its sidecar."""
+def check_outputs(args, others: list[tuple[float, str]]) -> None:
+    """--json and --toml writable, apart, and none of the recordings (``others``: the parsed
+    --other-load) nor the recording's sidecar."""
     outputs = {
         o: checks.writable(v, o) if v else None
         for o, v in (("--json", args.json), ("--toml", args.toml))
@@ -32,7 +33,7 @@ def check_outputs(args) -> None:
     inputs = {
         "the recording": Path(args.recording),
         "the recording's sidecar": sidecar_path(args.recording),
-    } | {f"--other-load {v}": Path(v.partition("=")[2]) for v in args.other_load}
+    } | {f"--other-load {load:g}={path}": Path(path) for load, path in others}
     checks.distinct(outputs, inputs)
 
 
@@ -105,8 +106,8 @@ def other_loads(values: list[str], p) -> list[tuple[float, str]]:
 
 def main(args) -> int:
     p = config.build_params(args)
-    check_outputs(args)
     others = other_loads(args.other_load, p)
+    check_outputs(args, others)
     wall = time.perf_counter()
     if args.start == "paper":
         p = identify.paper_start(p)

@@ -191,6 +191,8 @@ class Stacked:
 
     def __init__(self, problems: list[Problem]):
         self.problems, self.coords = problems, problems[0].coords
+        # where each problem's residuals end in the stacked vector (their count is fixed)
+        self.ends = np.cumsum([int(q.mask[: q.upto].sum()) for q in problems])
 
     @property
     def sims(self) -> int:
@@ -200,7 +202,10 @@ class Stacked:
         return np.concatenate([q.residuals(z) for q in self.problems])
 
     def jacobian(self, z, r0=None) -> np.ndarray:
-        return np.vstack([q.jacobian(z) for q in self.problems])
+        """Each problem's forward differences, from its part of ``r0`` when given."""
+        r0 = self.residuals(z) if r0 is None else r0
+        parts = np.split(r0, self.ends[:-1])
+        return np.vstack([q.jacobian(z, r) for q, r in zip(self.problems, parts, strict=True)])
 
 
 @dataclass
