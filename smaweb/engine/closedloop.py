@@ -11,6 +11,7 @@ import math
 from . import sma
 from .control import ControlLaw, Decision, NominalModel, TemperatureEstimate
 from .estimator import ActiveModel, Differencer
+from .guard import SaturationGuard
 from .learning import ReferenceLearning
 from .params import Params
 from .plant import Encoder, PlantInterface
@@ -34,6 +35,7 @@ class ClosedLoop:
         self.law = ControlLaw(p.controller, self.ts, f3_gain=f3_gain)
         self.temperature = TemperatureEstimate(self.ts)
         self.learning = ReferenceLearning(p.controller, p.reference, self.ts)
+        self.guard = SaturationGuard(p.controller, p.reference, self.ts)
         self.stop = False
         self._build(p)
         self.reset(reset_plant=False)
@@ -50,6 +52,7 @@ class ClosedLoop:
         self.diff = Differencer(self.ts)
         self.law.reset()
         self.learning.reset()
+        self.guard.reset()
         self.temperature.reset()
         self.am.reset(self.model.state.d)
         self.t0: float | None = None
@@ -64,6 +67,8 @@ class ClosedLoop:
         self.law.retune(p.controller)
         if self.learning.configure(p.controller, p.reference):
             self.law.transfer_next()  # the correction dropped: no jump in u
+        self.guard.configure(p.controller, p.reference)
+        self.law.cancel = self.guard.gain
         if p.nominal != old.nominal:
             self.wire = sma.nominal_wire(p.nominal)
             self.model.wire = self.wire
@@ -126,6 +131,8 @@ class ClosedLoop:
         f = self.am.f
         act = dec.actuation
         sat, floored, held = (act.saturated, act.floored, act.held) if act else (False,) * 3
+        cancel = self.law.cancel  # the share this period's law cancelled
+        self.law.cancel = self.guard.update(t, y, r[0], sat)
         rec = StepRecord(
             t=t,
             r=r[0],
@@ -148,6 +155,7 @@ class ClosedLoop:
             xi_model=xi_model,
             T_est=T_est,
             controller=dec.controller,
+            cancel=cancel,
             saturated=sat,
             floored=floored,
             held=held,

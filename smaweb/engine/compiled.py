@@ -33,13 +33,13 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from . import control, learning, linearize, reference, sma, wire
+from . import control, guard, learning, linearize, reference, sma, wire
 from .closedloop import ClosedLoop
 from .estimator import ActiveModel
 from .params import Estimator, Params, Reference
 from .plant import Encoder, SimulatedPlant
 
-NUMERICAL = (sma, wire, linearize, reference, learning)  # every numerical function they hold
+NUMERICAL = (sma, wire, linearize, reference, learning, guard)  # every numerical function they hold
 for _module in NUMERICAL:
     for _f in list(vars(_module).values()):
         if isinstance(_f, types.FunctionType) and _f.__module__ == _module.__name__:
@@ -51,7 +51,7 @@ WireT = namedtuple("WireT", [f.name for f in fields(sma.Wire)])
 ReferenceT = namedtuple("ReferenceT", [f.name for f in fields(Reference)])
 TWOPI = 2.0 * math.pi  # random.TWOPI
 
-COLUMNS = ("t", "r", "y", "u", "ok", "saturated", "floored", "held", "T_true", "T_est")
+COLUMNS = ("t", "r", "y", "u", "ok", "saturated", "floored", "held", "T_true", "T_est", "cancel")
 # an open-loop run's log: the nominal model's d and state (x1, its branch), the prior's z1 before
 # the update, then the prior after the predict (Z_k+1|k, 4 or 6 states)
 LOG_COLUMNS = ("d_model", "z1_prior", "x1", "heating", "T_t", "xi_t")
@@ -104,6 +104,7 @@ def _run(
     out,
     log,
     lp,
+    gp,
 ):
     """The periods of a run into ``out`` (``COLUMNS``), compiled by ``kernel()``. With ``u_open``
     (one u per period; empty: the law's) the run is open loop, and ``log`` (``LOG_COLUMNS``, or
@@ -122,6 +123,10 @@ def _run(
     corr, k_last = np.zeros(max(n_learn, 1)), -1
     err, prev = np.zeros(max(n_learn, 1)), np.zeros(max(n_learn, 1))
     wrapped, g_learn = False, lp[3]
+    n_win, g_decay, omega, g_off = int(gp[0]), gp[1], gp[2], gp[3]  # SaturationGuard
+    g_limits = (gp[4], gp[5], gp[6], gp[7])
+    ring, n_sat, down, cancel = np.zeros(max(n_win, 1), dtype=np.bool_), 0, False, 1.0
+    parts, sums = np.zeros((max(n_win, 1), 4)), np.zeros(4)
     for i in range(out.shape[0]):
         y = ps.d + noise[i]  # Encoder.read
         if step_m != 0.0:
@@ -174,8 +179,9 @@ def _run(
         if u_open.size > 0:  # ControlLaw.decide with u_open: the law is bypassed
             u = u_open[i]
         else:
+            g = f3_gain * cancel
             act = _law(
-                code, rc, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, f3_gain
+                code, rc, ms, m, z, f, k, ts, u_max, gamma_min, feedforward, from_position, g
             )
             if was_forced and not forced:
                 b_offset = u_last - act.u
@@ -183,6 +189,13 @@ def _run(
             u = act.u + b_offset
             saturated, floored, held = act.saturated, act.floored, act.held
         was_forced = forced
+        used = cancel  # the share this period's law cancelled
+        if n_win > 0:  # SaturationGuard.update
+            n_sat = guard.count(ring, i, n_sat, saturated)
+            guard.fundamentals(parts, sums, i, t_last, omega, y - g_off, r[0] - g_off)
+            lag = guard.lag_deg(sums)
+            down = guard.stands_down(down, n_sat, min(i + 1, n_win), n_win, lag, g_limits)
+            cancel = guard.eased(cancel, down, g_decay)
         if not math.isfinite(u):
             fault = True
         if fault or forced:
@@ -199,7 +212,7 @@ def _run(
         u_last = u
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = t_last, r[0], y, u
         out[i, 4], out[i, 5], out[i, 6], out[i, 7] = 1.0, saturated, floored, held
-        out[i, 8], out[i, 9] = w.T_amb + ps.x1, T_est
+        out[i, 8], out[i, 9], out[i, 10] = w.T_amb + ps.x1, T_est, used
         if log.shape[0] > 0:  # predict.Log.add: the model state this period used, the prior
             log[i, 0], log[i, 1], log[i, 2] = ms.d, z1_prior, ms.x1
             log[i, 3], log[i, 4], log[i, 5] = ms.branch.heating, ms.branch.T_t, ms.branch.xi_t
@@ -254,7 +267,7 @@ def steady_filter(p: Estimator, ts: float, sigma_m: float):
 
 
 def tracking_columns(p: Params, n: int, f3_gain: float = 1.0) -> np.ndarray:
-    """The (n, 10) columns ``COLUMNS`` of a batch tracking run of ``n`` steps under the law
+    """The (n, 11) columns ``COLUMNS`` of a batch tracking run of ``n`` steps under the law
     ``p`` selects, on the simulated plant of ``p`` from rest: ``TrackingRun``'s, compiled."""
     return _columns(p, n, f3_gain, np.empty(0), 0)[0]
 
@@ -305,8 +318,17 @@ def _columns(p: Params, n: int, f3_gain: float, u_open, log_rows: int):
         out,
         log,
         _learning(c, p.reference, ts),
+        _guard(c, p.reference, ts),
     )
     return out, log
+
+
+def _guard(c, ref, ts: float) -> np.ndarray:
+    """``SaturationGuard``'s constants for ``_run``: (window, decay, omega, offset, then its
+    four limits); a window of 0 when ``controller.saturation_guard`` is off."""
+    n = guard.window(c, ref, ts)
+    omega, offset = 2.0 * math.pi * ref.frequency_hz, ref.offset_mm * 1e-3
+    return np.array([n, guard.decay_of(c, ts), omega, offset, *guard.limits_of(c)])
 
 
 def _learning(c, ref, ts: float) -> np.ndarray:
@@ -376,5 +398,6 @@ def stepped_columns(p: Params, n: int, f3_gain: float = 1.0) -> np.ndarray:
             rec.held,
             plant.temperature_c,
             rec.T_est,
+            rec.cancel,
         )
     return cols

@@ -145,6 +145,7 @@ class ControlLaw:
         self.was_forced = False
         self.fault = False
         self.transfer = False  # the next command starts from the last u (``transfer_next``)
+        self.cancel = 1.0  # the share of f3_hat cancelled: the saturation guard's (``ClosedLoop``)
 
     def retune(self, p: ControllerParams) -> None:
         self.p = p
@@ -162,7 +163,7 @@ class ControlLaw:
         elif code == FB:  # (16) on the active model's chain states, f_hat unused
             v = feedback(z, r, p, p.feedforward)
         else:  # (16)-(17): the active model's derivatives (12) and f3_hat cancelled
-            g = self.f3_gain
+            g = self.f3_gain * self.cancel  # the saturation guard's share (engine/guard.py)
             zeta = (z[0], z[1] + g * f[0], z[2] + g * f[1])
             v = feedback(zeta, r, p, p.feedforward) - g * f[2]
         x, from_position, imp = self.point(model, z, f, code == SFC)

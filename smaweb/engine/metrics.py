@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .control import AMSFC
+
 
 def mean_abs_error(x, x_ref) -> float:
     """(20) and (21): (1/N) sum |x_i - x_ref_i|, in the unit of the inputs."""
@@ -83,7 +85,11 @@ def tracking_summary(c, t_from: float, controller=None) -> dict[str, float]:
     m = track_mask(c["t"], c["ok"], controller, t_from=t_from)
     acting = m & ~np.any([np.asarray(c[k]) > 0.5 for k in ("saturated", "floored", "held")], 0)
     e = np.abs(np.asarray(c["y"]) - np.asarray(c["r"]))
-    return {
+    guard = {}
+    if "cancel" in c:  # the saturation guard: AM-SFC's samples with the cancellation down
+        down = (np.asarray(c["cancel"]) < 0.5) & (np.asarray(c["controller"]) == AMSFC)
+        guard["stood_down_pct"] = share_pct(down, m)
+    return guard | {
         "err_mm": err_track_mm(c["t"], c["y"], c["r"], c["ok"], controller, t_from=t_from),
         "saturation_pct": share_pct(c["saturated"], m),
         "gamma_floor_pct": share_pct(c["floored"], m),

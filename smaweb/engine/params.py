@@ -162,6 +162,18 @@ def _check_consistency(p: Params) -> None:
             f"controller.k1 = {c.k1!r}, k2 = {c.k2!r}, k3 = {c.k3!r}: "
             "s^3 + k3 s^2 + k2 s + k1 is not Hurwitz (needs k2 k3 > k1 and all positive)"
         )
+    if not c.guard_on_pct <= c.guard_off_pct:
+        raise ParamError(
+            f"controller.guard_on_pct = {c.guard_on_pct!r} must be at most "
+            f"controller.guard_off_pct = {c.guard_off_pct!r}: the cancellation comes back below "
+            "the share it stood down above"
+        )
+    if not c.guard_lag_on_deg <= c.guard_lag_deg:
+        raise ParamError(
+            f"controller.guard_lag_on_deg = {c.guard_lag_on_deg!r} must be at most "
+            f"controller.guard_lag_deg = {c.guard_lag_deg!r}: the cancellation comes back below "
+            "the lag it stood down above"
+        )
     lp = p.loop
     if lp.rt_priority > 0 and not lp.rt_others < lp.rt_priority:
         raise ParamError(

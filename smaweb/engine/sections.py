@@ -189,6 +189,22 @@ class Controller:
     gamma_min: float = key(5.7, "m/(s^3 A^2)", 0, 1e6, "floor on gamma", lo_open=True)
     cutoff_c: float = key(150.0, "degC", 0, 400, "model-temperature cut-off (u = 0 above)")
     bumpless_s: float = key(0.3, "s", 0, 10, "time constant of the switch-over transfer")
+    # the saturation guard (engine/guard.py, docs/design.md)
+    saturation_guard: bool = key(
+        True, "bool", doc="AM-SFC stands its cancellation down while the current is saturated"
+    )
+    guard_off_pct: float = key(
+        65.0, "%", 0, 100, "the cancellation stands down above this saturated share of a period"
+    )
+    guard_on_pct: float = key(
+        50.0, "%", 0, 100, "and comes back below this share (at most guard_off_pct)"
+    )
+    guard_lag_deg: float = key(
+        45.0, "deg", -180, 180, "and only while the position trails r by more than this"
+    )
+    guard_lag_on_deg: float = key(
+        30.0, "deg", -180, 180, "it comes back below this lag too (at most guard_lag_deg)"
+    )
     # iterative learning of the reference (engine/learning.py, docs/design.md)
     learn: bool = key(False, "bool", doc="learn a correction of the reference over its periods")
     learn_gain: float = key(0.5, "1", 0, 2, "share of a period's error added to the correction")

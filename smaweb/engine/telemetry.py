@@ -62,6 +62,12 @@ STEP = (
     _f("xi_model", "1", "model_xi", "nominal-model martensite fraction"),
     _f("T_est", "degC", "estimated_temperature_c", "the cut-off's estimate of the temperature"),
     _f("controller", "", "controller", "SFC (0), FB (1) or AM-SFC (2)", "controller"),
+    _f(
+        "cancel",
+        "1",
+        "cancelled_share",
+        "share of f3_hat AM-SFC cancels (0: the saturation guard stood it down)",
+    ),
     _f("saturated", "bool", "saturated", "u clipped to 0 or u_max", "flag"),
     _f("floored", "bool", "gamma_floored", "gamma raised to controller.gamma_min", "flag"),
     _f("held", "bool", "temperature_held", "neither branch consistent: temperature held", "flag"),

@@ -55,6 +55,14 @@ CASES = {
         "reference.frequency_hz": 0.1,
         "reference.waveform": "triangle",
     },
+    # the sweep's worst point before the saturation guard (docs/design.md): the current at 0 or
+    # the cap 83 % of the time, so the guard stands the cancellation down and brings it back
+    "AM-SFC, guarded": {
+        "reference.offset_mm": 7.0,
+        "reference.amplitude_mm": 2.0,
+        "reference.frequency_hz": 0.1,
+        "plant.load_kg": 0.1,
+    },
 }
 LONGER = {"FB, learning, triangle": 12000}
 CODE = {"SFC": control.SFC, "FB": control.FB, "FB, learning, triangle": control.FB}
@@ -73,6 +81,12 @@ def test_compiled_is_the_python_step(case, monkeypatch):
         assert above.any() and (~above).any()
     if "learning" in case:  # the correction really acted: the run is not the one without it
         plain = compiled.tracking_columns(with_values(p, {"controller.learn": False}), steps)
+        u = compiled.COLUMNS.index("u")
+        assert np.abs(plain[:, u] - checked[:, u]).max() > 1e-2
+    if "guarded" in case:  # the guard really acted: the run is not the one without it
+        plain = compiled.tracking_columns(
+            with_values(p, {"controller.saturation_guard": False}), steps
+        )
         u = compiled.COLUMNS.index("u")
         assert np.abs(plain[:, u] - checked[:, u]).max() > 1e-2
     if "triangle" in case:  # the halving really acted: without it the run is another one

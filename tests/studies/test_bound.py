@@ -82,6 +82,9 @@ def test_the_bound_is_reached_from_several_starts(tmp_path, monkeypatch):
         "bound.iterations": 100,
         "reference.offset_mm": 7.0,
         "reference.amplitude_mm": 1.0,
+        # the starts measured above are the laws as printed: at 1/5 Hz the saturation guard
+        # stands AM-SFC's cancellation down, and its start (0.688 mm) is then FB's
+        "controller.saturation_guard": False,
     }
     p = params.with_values(params.Params(), fast)
     prob = bound.Problem(p)
