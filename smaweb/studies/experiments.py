@@ -117,6 +117,7 @@ class TrackingRun:
         run = compiled.tracking_columns if self.compiled else compiled.stepped_columns
         cols = run(p, n, self.f3_gain)
         c = dict(zip(compiled.COLUMNS, cols.T, strict=True))
+        c["controller"] = np.full(len(cols), self.controller)  # one law throughout
         t_from = (warm - 0.5) * p.loop.ts_s  # the first period is warm-up
         heat = metrics.temperature_summary(c["T_true"], c["T_est"], p.controller.cutoff_c)
         return (
@@ -184,7 +185,7 @@ def tracking_row(p: Params, out: list[dict]) -> dict:
     for code, r in by.items():
         s = control.SUFFIX[code]
         row[f"err_{s}_mm"] = r["err_mm"]
-        for k in ("saturation", "gamma_floor", "hold", "acting", "above_cutoff"):
+        for k in ("saturation", "stood_down", "gamma_floor", "hold", "acting", "above_cutoff"):
             row[f"{k}_{s}_pct"] = r[f"{k}_pct"]
         row[f"err_acting_{s}_mm"] = r["err_acting_mm"]
         row[f"t_max_{s}_c"] = r["t_max_c"]

@@ -34,6 +34,7 @@ RESERVED = {"controller.feedback", "controller.compensation", "loop.seed"}
 METRICS = (
     "err_mm",
     "saturation_pct",
+    "stood_down_pct",
     "gamma_floor_pct",
     "hold_pct",
     "acting_pct",

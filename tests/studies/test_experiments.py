@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from smaweb.engine import control, params, wire
+from smaweb.engine.params import with_values
 from smaweb.engine.plant import SimulatedPlant
 from smaweb.studies import experiments, pool
 
@@ -17,6 +18,7 @@ TRACK_FIELDS = (  # issue 2, item 11; issue 9: FB, the compensation's share and 
     | {f"err_{c}_mm" for c in CODES}
     | {f"err_acting_{c}_mm" for c in CODES}
     | {f"{k}_{c}_pct" for k in ("saturation", "gamma_floor", "hold", "acting") for c in CODES}
+    | {f"stood_down_{c}_pct" for c in CODES}  # issue 20: the saturation guard
     | {f"above_cutoff_{c}_pct" for c in CODES}  # issue 19: the true wire's temperature
     | {f"t_max_{c}_c" for c in CODES}
     | {f"t_est_low_{c}_k" for c in CODES}
@@ -76,12 +78,12 @@ def compensation_failures(data) -> list[str]:
     ]
 
 
-# Where the cancellation loses on the wire of issue 19 (seed 0): both rows are saturated most
-# of the time (FB 66 % at 1/10 Hz, where the 6.4 s relaxation cannot follow a 5 s fall; 84 % at
-# 0.1 kg, where the reference's lower part is below the cold wire's rest). Measured -6.8 % and
-# -7.0 %; issue 20 is to make the compensation never worse than FB.
-COMPENSATION_LOSES = {(0.1, 0.5), (0.05, 0.1)}  # (frequency Hz, load kg)
-LOSES_BY_AT_MOST_PCT = 10.0
+# Where the cancellation lost on the wire of issue 19 before the saturation guard (seed 0): two
+# rows saturated most of the time (FB 66 % at 1/10 Hz, where the 6.4 s relaxation cannot follow
+# a 5 s fall; 84 % at 0.1 kg, where the reference's lower part is below the cold wire's rest),
+# -6.75 % and -6.99 %. With the guard (engine/guard.py) the cancellation stands down there while
+# the wire lags the reference: measured +1.37 % and +0.07 %. Issue 20: above 0 at every row.
+GUARDED = {(0.1, 0.5), (0.05, 0.1)}  # (frequency Hz, load kg)
 
 
 def test_default_plant_against_the_papers_tables(all_tables):
@@ -103,14 +105,11 @@ def test_default_plant_against_the_papers_tables(all_tables):
             # short of the paper's 89 % (measured 73 %) where the reference is partly out of
             # the wire's reach (docs/design.md)
             assert row["reduction_pct"] >= 70.0
-    losing = {
-        (r["frequency_hz"], r["load_kg"]): r
-        for name in ("table2", "table3")
-        for r in data[name]["rows"]
-        if not r["compensation_pct"] > 0.0
-    }
-    assert set(losing) == COMPENSATION_LOSES, compensation_failures(data)
-    assert all(r["compensation_pct"] > -LOSES_BY_AT_MOST_PCT for r in losing.values())
+    assert compensation_failures(data) == []
+    for name in ("table2", "table3"):
+        for r in data[name]["rows"]:  # the guard stood down only at the saturated rows
+            guarded = (r["frequency_hz"], r["load_kg"]) in GUARDED
+            assert (r["stood_down_amsfc_pct"] > 0.0) == guarded, r
 
 
 def test_the_true_wire_stays_below_the_cutoff_in_every_row(all_tables):
@@ -132,10 +131,11 @@ def stroke_mm(load_kg: float) -> float:
     return 1e3 * (wire.equilibrium(0.0, 0.0, w.T_amb, w) - wire.rest_state(w).d)
 
 
-def broken_rows(data, f3_gain: float, only=None) -> dict:
+def broken_rows(data, f3_gain: float, only=None, guard: bool = True) -> dict:
     """The rows of Tables 2 and 3 with AM-SFC rerun at ``f3_gain`` (only AM-SFC's runs change;
-    ``only``: the (frequency, load) conditions to rerun, the others left out)."""
-    p, out = params.Params(), {}
+    ``only``: the (frequency, load) conditions to rerun, the others left out; ``guard``: the
+    saturation guard on or off)."""
+    p, out = with_values(params.Params(), {"controller.saturation_guard": guard}), {}
     for name in ("table2", "table3"):
         runs = [
             r for r in experiments.conditions(name, p, f3_gain) if r.controller == control.AMSFC
@@ -151,11 +151,15 @@ def broken_rows(data, f3_gain: float, only=None) -> dict:
 
 
 def test_a_flipped_compensation_fails_the_table_test(all_tables):
-    """f3_gain = -1 (the sign of (17) flipped): compensation_failures names every row."""
+    """f3_gain = -1 (the sign of (17) flipped): compensation_failures names every row where the
+    guard does not stand the cancellation down (the six unsaturated rows of Tables 2 and 3, all
+    above 0 with the right sign); without the guard, the two saturated rows as well."""
     _, data = all_tables
     broken = broken_rows(data, -1.0)
-    # every row of Tables 2 and 3 (3 + 5), six of which pass with the right sign (above)
-    assert len(compensation_failures(broken)) == 8
+    failing = compensation_failures(broken)
+    assert len(failing) >= 6, failing
+    unguarded = broken_rows(data, -1.0, only=GUARDED, guard=False)
+    assert len(compensation_failures(unguarded)) == 2
 
 
 def test_a_compensation_switched_off_fails_the_table_test(all_tables):
