@@ -100,8 +100,8 @@ class Control:
 # the telemetry fields a frame reads (charts, readouts, testbed, safety): a snapshot copies only
 # these, not every field (at 1 kHz a 30 s window of every field is 8 MB per frame)
 PUBLISHED = tuple(
-    "t r r_learn y u ok saturated controller cutoff f1 f2 f3 xi_true xi_model T_true T_model T_est "
-    "R_meas twin_y twin_controller".split()
+    "t r r_learn y u ok cancel saturated controller cutoff f1 f2 f3 xi_true xi_model T_true "
+    "T_model T_est R_meas twin_y twin_controller".split()
 )
 # the readouts' Err_track (21): over the last ERR_PERIODS whole reference periods, each
 # controller's samples pooled over the live loop and the twin (metrics.err_track_by_controller)
@@ -190,6 +190,22 @@ def saturated_loss_lines(snap: dict[str, np.ndarray], in_periods, period_s: floa
     ]
 
 
+def stood_down_lines(snap: dict[str, np.ndarray], status: dict[str, Any]) -> list[str]:
+    """While the saturation guard (engine/guard.py) holds AM-SFC's cancellation down: that it
+    is off, and why (else no line)."""
+    cancel = snap.get("cancel")
+    if cancel is None or not (snap["controller"][-1] == control.AMSFC and cancel[-1] < 0.5):
+        return []
+    off, on, lag_off, lag_on = status.get("guard_limits", (math.nan,) * 4)
+    return [
+        f"**Compensation stood down** (`controller.saturation_guard`): the current was at 0 or "
+        f"at the cap more than {off:g} % of the last reference period and the position trailed "
+        f"the reference by more than {lag_off:g} deg; there the cancellation only heats a wire "
+        "that is late already, so AM-SFC runs as FB until that share is below "
+        f"{on:g} % or the lag below {lag_on:g} deg (docs/design.md, the saturation guard)"
+    ]
+
+
 def _learn_gain_note(status: dict[str, Any]) -> str:
     """While the learning's gain is below the one set: how far, and why (engine/learning.py)."""
     g, g_set = status["learn_gain"], status["learn_gain_set"]
@@ -219,6 +235,7 @@ def readouts(
             f"Position y: {snap['y'][-1] * 1e3:.2f} mm, current i: "
             f"{math.sqrt(max(snap['u'][-1], 0.0)):.3f} A",
         ]
+        lines += stood_down_lines(snap, status)
         most = float(np.abs(snap["r_learn"]).max())
         if most > 0.0:  # controller.learn: how far the law's reference is moved
             lines.append(

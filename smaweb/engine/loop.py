@@ -67,7 +67,7 @@ from typing import Any
 
 import numpy as np
 
-from . import control
+from . import control, guard
 from . import params as params_mod
 from .closedloop import ClosedLoop
 from .params import Params
@@ -281,6 +281,7 @@ class Engine:
             "error": pub.error,
             "learn_gain": pub.learn_gain,
             "learn_gain_set": p.controller.learn_gain,
+            "guard_limits": guard.limits_of(p.controller),
             "scheduling": self.scheduling,
             "twin": self._twin_kind(),
             "twin_error": self.twin_error,

@@ -325,3 +325,28 @@ def test_a_model_that_knows_the_load_is_told_the_plants(dash):
         dash.set_number("Model load (kg)", 0.5)
         dash.wait_until(lambda: dash.number_value("Model load (kg)") == 0.5, "model at 0.5 kg")
         folder.click()
+
+
+def test_where_the_current_is_saturated_the_readouts_say_the_compensation_stood_down(dash):
+    """Issue 20: at the sweep's worst point before the saturation guard (7 +- 2 mm, 1/10 Hz,
+    0.1 kg; the current at 0 or at the cap 80 % of the time) AM-SFC's cancellation stands down
+    after half a period (5 s), and the readouts say that it is off and why; back on the default
+    reference it comes back, and the line goes."""
+    line = "Compensation stood down"
+    dash.select("Speed", "x5")
+    try:
+        dash.set_slider("Period 1/f (s)", 10.0)
+        dash.set_slider("Amplitude (mm)", 2.0)
+        dash.set_slider("Offset (mm)", 7.0)
+        dash.set_slider("Load (kg)", 0.1)
+        dash.wait_until(lambda: line in dash.text(), "the guard to stand down", timeout=60)
+        # the limits of docs/parameters.md (controller.guard_off_pct, guard_lag_deg)
+        assert "more than 65 % of the last reference period" in dash.text()
+        assert "trailed the reference by more than 45 deg" in dash.text()
+    finally:
+        dash.set_slider("Load (kg)", 0.5)
+        dash.set_slider("Offset (mm)", 6.0)
+        dash.set_slider("Amplitude (mm)", 4.0)
+        dash.set_slider("Period 1/f (s)", 20.0)
+        dash.wait_until(lambda: line not in dash.text(), "the cancellation back", timeout=90)
+        dash.select("Speed", "x1")
