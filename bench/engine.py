@@ -14,7 +14,8 @@ Prints, measured side by side in one run (medians, the machine is shared and noi
 5. the dashboard publisher's snapshot of a 30 s window at 1 kHz: every telemetry field against
    the fields a frame reads (``server.PUBLISHED``), the copy it makes 30 times a second;
 6. the twin (``engine/twin.py``): the Engine tick with it against without it (``loop.twin``),
-   interleaved, and its fork at a switch of the controller (a copy of the whole closed loop).
+   interleaved, and its fork at a switch of the controller (a copy of the whole closed loop);
+7. the saturation guard (``engine/guard.py``, on by default): the step with it against without.
 """
 
 from __future__ import annotations
@@ -253,6 +254,14 @@ def main() -> None:
         f"{fast_learn:.2f} us ({fast_learn / fast_3:.2f}x); the period's end, once a period, "
         f"{period_end_us(4000):.0f} us at 4000 slots (1/20 Hz), "
         f"{period_end_us(20000):.0f} us at 20000 (1/100 Hz)"
+    )
+    unguarded = with_values(p, {"controller.saturation_guard": False})
+    bare, guarded = paired_step_costs_us(unguarded, p)
+    fast_bare = compiled_cost_us(unguarded)
+    print(
+        f"with controller.saturation_guard (on by default): engine step (steady gain) "
+        f"{guarded:.1f} us ({guarded / bare:.2f}x without, measured in turn), compiled period "
+        f"{fast:.2f} us ({fast / fast_bare:.2f}x)"
     )
     for period in (0.002, 0.001, 0.0005, 0.0002):
         p50, p99 = sleep_lateness_us(period)
