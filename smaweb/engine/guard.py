@@ -61,10 +61,15 @@ def fundamentals(parts, sums, i: int, t: float, omega: float, y: float, r: float
         sums[q] += parts[j, q]
 
 
+LEAD_DEG = 90.0  # the most a position is taken to lead r: a causal loop leads by little
+
+
 def lag_deg(sums) -> float:
-    """How far the position's fundamental trails the reference's, in degrees (-180, 180]."""
+    """How far the position's fundamental trails the reference's, in degrees [-90, 270): a
+    phase that would read as a lead of more than ``LEAD_DEG`` is a lag of more than 270 deg (a
+    wire that barely moves and trails far, not one ahead of the reference)."""
     lag = math.degrees(math.atan2(sums[3], sums[2]) - math.atan2(sums[1], sums[0]))
-    return (lag + 180.0) % 360.0 - 180.0
+    return (lag + LEAD_DEG) % 360.0 - LEAD_DEG
 
 
 def stands_down(down: bool, n_sat: int, seen: int, n: int, lag: float, limits) -> bool:

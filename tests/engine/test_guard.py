@@ -41,7 +41,8 @@ def test_it_stands_down_above_the_off_share_and_lag_and_comes_back_below_either(
 
 def test_the_lag_is_the_fundamentals_phase():
     """y = sin(w t - 0.3 s w), r = sin(w t) over one period of 1 Hz in 200 samples: the
-    position trails by 0.3 s, 108 degrees; a full window forgets what came before it."""
+    position trails by 0.3 s, 108 degrees; a full window forgets what came before it. A wire
+    0.7 s late trails by 252 degrees (guard.LEAD_DEG: a causal loop does not lead by 108)."""
     n, w = 200, 2 * np.pi
     parts, sums = np.zeros((n, 4)), np.zeros(4)
     for i in range(3 * n):
@@ -49,6 +50,11 @@ def test_the_lag_is_the_fundamentals_phase():
         y = 5.0 if i < n else np.sin(w * (t - 0.3))  # a first period that is not a sine
         guard.fundamentals(parts, sums, i, t, w, y, np.sin(w * t))
     assert guard.lag_deg(sums) == pytest.approx(108.0, abs=1e-9)
+    sums[:] = 0.0
+    for i in range(n):  # 0.7 s late: 252 degrees behind, not 108 ahead
+        t = i / n
+        guard.fundamentals(parts, sums, i, t, w, np.sin(w * (t - 0.7)), np.sin(w * t))
+    assert guard.lag_deg(sums) == pytest.approx(252.0, abs=1e-9)
 
 
 def test_the_on_share_above_the_off_share_is_refused():
@@ -97,3 +103,27 @@ def test_the_guard_eases_the_cancellation_in_and_out():
     falls = np.flatnonzero((cancel[:-1] > 0.99) & (cancel[1:] <= 0.99))
     assert falls.size >= 1  # it stood down: after half a window (5 s), 80 % saturated
     assert cancel[falls[0] + round(3 * 0.3 / p.loop.ts_s)] < 0.05
+
+
+# the sweep's worst point with the guard before guard.LEAD_DEG (docs/design.md): running as FB
+# the wire trails by 220-240 deg, which read as a lead of 120-140 deg brought the cancellation
+# back, and the guard cycled between the modes every two periods
+CYCLED = {
+    "reference.offset_mm": 5.0,
+    "reference.amplitude_mm": 3.0,
+    "reference.frequency_hz": 0.1,
+    "plant.load_kg": 0.1,
+}
+
+
+def test_a_wire_that_trails_far_is_not_read_as_leading(monkeypatch):
+    """Ten measured periods at 5 +- 3 mm, 1/10 Hz, 0.1 kg (seed 0, the Python step): AM-SFC
+    within the noise of FB (measured FB 2.0795, AM-SFC 2.0806 mm, +0.05 %); with the lag read
+    in (-180, 180] instead, +6.7 % (2.2196 mm, the cycle)."""
+    p = with_values(params.Params(), CYCLED | {"experiment.periods": 10})
+    fb = TrackingRun(p, control.FB, compiled=False).run()["err_mm"]
+    am = TrackingRun(p, control.AMSFC, compiled=False).run()["err_mm"]
+    assert am <= fb * (1 + NOISE_PCT / 100)
+    monkeypatch.setattr(guard, "LEAD_DEG", 180.0)
+    cycling = TrackingRun(p, control.AMSFC, compiled=False).run()["err_mm"]
+    assert cycling > fb * 1.05
