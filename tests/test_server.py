@@ -265,3 +265,23 @@ def test_where_the_compensation_loses_the_readouts_say_how_late_the_wire_is():
     snap["y"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * (t + 0.3))
     why = [x for x in server.err_lines(snap, 1.0, on_rig=False) if x.startswith("The current")]
     assert "; the position leads it by 0.3 s, 108° of its period (docs" in why[0]
+
+
+def test_while_the_saturation_guard_holds_the_cancellation_down_the_readouts_say_why():
+    """Issue 20 (engine/guard.py): while AM-SFC's cancelled share is below one half the
+    readouts say it stood down, with the limits of docs/parameters.md; with the whole
+    cancellation, or under FB, nothing."""
+    from smaweb import server
+    from smaweb.engine import guard, params
+
+    snap = amsfc_against_fb(6.1e-3, 6.2e-3)
+    status = {"guard_limits": guard.limits_of(params.Params().controller)}
+    snap["cancel"] = np.ones(N_TWO_PERIODS + 1)
+    assert server.stood_down_lines(snap, status) == []
+    snap["cancel"][-1] = 0.3
+    (line,) = server.stood_down_lines(snap, status)
+    assert line.startswith("**Compensation stood down**")
+    assert "more than 65 % of the last reference period" in line  # guard_off_pct
+    assert "by more than 45 deg" in line and "below 50 % or the lag below 30 deg" in line
+    snap["controller"][-1] = 1  # FB cancels nothing: no line
+    assert server.stood_down_lines(snap, status) == []
