@@ -262,9 +262,14 @@ def test_where_the_compensation_loses_the_readouts_say_how_late_the_wire_is():
     assert lines[1] == "**AM-SFC 2.060 mm (live)** · FB 1.273 mm (twin)", lines
     why = [x for x in lines if x.startswith("The current was at 0 or at the cap")]
     assert "; the position trails it by 0.3 s, 108° of its period (docs" in why[0], lines
+    snap["y"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * (t + 0.2))
+    why = [x for x in server.err_lines(snap, 1.0, on_rig=False) if x.startswith("The current")]
+    assert "; the position leads it by 0.2 s, 72° of its period (docs" in why[0]
+    # a lead of more than a quarter period is a wire far behind (guard.LEAD_DEG): 0.3 s ahead
+    # reads as 0.7 s, 252 degrees late
     snap["y"] = 6e-3 + 2e-3 * np.sin(2 * np.pi * (t + 0.3))
     why = [x for x in server.err_lines(snap, 1.0, on_rig=False) if x.startswith("The current")]
-    assert "; the position leads it by 0.3 s, 108° of its period (docs" in why[0]
+    assert "; the position trails it by 0.7 s, 252° of its period (docs" in why[0]
 
 
 def test_while_the_saturation_guard_holds_the_cancellation_down_the_readouts_say_why():

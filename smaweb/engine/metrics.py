@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .control import AMSFC
+from .guard import LEAD_DEG
 
 
 def mean_abs_error(x, x_ref) -> float:
@@ -61,8 +62,9 @@ def share_pct(flags, mask) -> float:
 
 
 def lag_s(t, r, y, period_s: float, mask) -> float:
-    """How far the fundamental of ``y`` trails that of ``r`` (s, in [-period/2, period/2)),
-    both fitted by least squares as a sine of the period ``period_s`` plus a constant over the
+    """How far the fundamental of ``y`` trails that of ``r`` (s, in [-period/4, 3 period/4): a
+    lead of more than a quarter period is read as a lag, as ``guard.lag_deg`` reads it), both
+    fitted by least squares as a sine of the period ``period_s`` plus a constant over the
     masked samples; NaN where either has no swing at that period (under 1 um)."""
     t, r, y = (np.asarray(a, dtype=float)[mask] for a in (t, r, y))
     if t.size < 3:
@@ -73,8 +75,8 @@ def lag_s(t, r, y, period_s: float, mask) -> float:
     if min(np.hypot(rs, rc), np.hypot(ys, yc)) < 1e-6:
         return float("nan")
     phase = np.angle(complex(rs, rc) / complex(ys, yc))  # r's phase less y's, (-pi, pi]
-    lag = phase / w
-    return float((lag + period_s / 2) % period_s - period_s / 2)
+    lead = period_s * LEAD_DEG / 360.0
+    return float((phase / w + lead) % period_s - lead)
 
 
 def tracking_summary(c, t_from: float, controller=None) -> dict[str, float]:
