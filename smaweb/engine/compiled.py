@@ -123,8 +123,8 @@ def _run(
     corr, k_last = np.zeros(max(n_learn, 1)), -1
     err, prev = np.zeros(max(n_learn, 1)), np.zeros(max(n_learn, 1))
     wrapped, g_learn = False, lp[3]
-    n_win, g_decay, omega, g_off = int(gp[0]), gp[1], gp[2], gp[3]  # SaturationGuard
-    g_limits = (gp[4], gp[5], gp[6], gp[7])
+    n_win, omega, g_off = int(gp[0]), gp[1], gp[2]  # SaturationGuard; it eases with ``decay``
+    g_limits = (gp[3], gp[4], gp[5], gp[6])
     ring, n_sat, down, cancel = np.zeros(max(n_win, 1), dtype=np.bool_), 0, False, 1.0
     parts, sums = np.zeros((max(n_win, 1), 4)), np.zeros(4)
     for i in range(out.shape[0]):
@@ -195,7 +195,7 @@ def _run(
             guard.fundamentals(parts, sums, i, t_last, omega, y - g_off, r[0] - g_off)
             lag = guard.lag_deg(sums)
             down = guard.stands_down(down, n_sat, min(i + 1, n_win), n_win, lag, g_limits)
-            cancel = guard.eased(cancel, down, g_decay)
+            cancel = guard.eased(cancel, down, decay)
         if not math.isfinite(u):
             fault = True
         if fault or forced:
@@ -324,11 +324,9 @@ def _columns(p: Params, n: int, f3_gain: float, u_open, log_rows: int):
 
 
 def _guard(c, ref, ts: float) -> np.ndarray:
-    """``SaturationGuard``'s constants for ``_run``: (window, decay, omega, offset, then its
-    four limits); a window of 0 when ``controller.saturation_guard`` is off."""
-    n = guard.window(c, ref, ts)
-    omega, offset = 2.0 * math.pi * ref.frequency_hz, ref.offset_mm * 1e-3
-    return np.array([n, guard.decay_of(c, ts), omega, offset, *guard.limits_of(c)])
+    """``SaturationGuard``'s constants for ``_run``: (window, omega, offset, then its four
+    limits); a window of 0 when ``controller.saturation_guard`` is off."""
+    return np.array([guard.window(c, ref, ts), *guard.about(ref), *guard.limits_of(c)])
 
 
 def _learning(c, ref, ts: float) -> np.ndarray:

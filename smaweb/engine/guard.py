@@ -38,6 +38,11 @@ def window(p: Controller, ref: Reference, ts: float) -> int:
     return n if p.saturation_guard and 0 < n <= MAX_WINDOW else 0
 
 
+def about(ref: Reference) -> tuple[float, float]:
+    """(omega, offset): the reference's angular frequency and the offset the DFT is taken about."""
+    return 2.0 * math.pi * ref.frequency_hz, ref.offset_mm * 1e-3
+
+
 def count(ring, i: int, n_sat: int, saturated: bool) -> int:
     """Sample ``i``'s flag into the ring of the last ``ring.size``; the clipped ones among them."""
     j = i % ring.size
@@ -119,8 +124,8 @@ class SaturationGuard:
         reference's frequency and offset), else counted again from empty, the cancellation
         easing back in from where it is (u does not jump)."""
         n = window(p, ref, self.ts)
-        self.p, self.decay, self.limits = p, decay_of(p, self.ts), limits_of(p)
-        self.omega, self.offset = 2.0 * math.pi * ref.frequency_hz, ref.offset_mm * 1e-3
+        self.decay, self.limits = decay_of(p, self.ts), limits_of(p)
+        self.omega, self.offset = about(ref)
         if (n, self.omega, self.offset) != self.kept:
             self.n, self.kept = n, (n, self.omega, self.offset)
             self._new_window()
@@ -128,7 +133,7 @@ class SaturationGuard:
     def _new_window(self) -> None:
         self.ring = np.zeros(max(self.n, 1), dtype=np.bool_)
         self.parts, self.sums = np.zeros((max(self.n, 1), 4)), np.zeros(4)
-        self.i, self.n_sat, self.down, self.lag = 0, 0, False, math.nan
+        self.i, self.n_sat, self.down = 0, 0, False
 
     def update(self, t: float, y: float, r: float, saturated: bool) -> float:
         """This period's sample (time t, position y, reference r) and whether its law clipped:
@@ -140,8 +145,9 @@ class SaturationGuard:
         off = self.offset
         fundamentals(self.parts, self.sums, self.i, t, self.omega, y - off, r - off)
         self.i += 1
-        self.lag = lag_deg(self.sums)
         seen = min(self.i, self.n)
-        self.down = stands_down(self.down, self.n_sat, seen, self.n, self.lag, self.limits)
+        self.down = stands_down(
+            self.down, self.n_sat, seen, self.n, lag_deg(self.sums), self.limits
+        )
         self.gain = eased(self.gain, self.down, self.decay)
         return self.gain
