@@ -49,16 +49,19 @@ def step_cost_us(p, steady: bool, batches: int = 15, per: int = 400) -> float:
     return statistics.median(costs)
 
 
-def compiled_cost_us(p, batches: int = 15, per: int = 4000) -> float:
-    """One period of ``compiled.tracking_columns`` (AM-SFC), the noise and reference it draws in
-    Python included; the first call (the compile or the cache's load) is not timed."""
-    compiled.tracking_columns(p, per)
-    costs = []
-    for _ in range(batches):
-        t0 = time.perf_counter()
+def compiled_costs_us(*ps, batches: int = 15, per: int = 4000) -> tuple[float, ...]:
+    """One period of ``compiled.tracking_columns`` under each of ``ps``, the noise and reference
+    it draws in Python included, their batches interleaved so that a busy spell of the machine
+    falls on all; the first call (the compile or the cache's load) is not timed."""
+    for p in ps:
         compiled.tracking_columns(p, per)
-        costs.append((time.perf_counter() - t0) / per * 1e6)
-    return statistics.median(costs)
+    costs = [[] for _ in ps]
+    for _ in range(batches):
+        for p, c in zip(ps, costs, strict=True):
+            t0 = time.perf_counter()
+            compiled.tracking_columns(p, per)
+            c.append((time.perf_counter() - t0) / per * 1e6)
+    return tuple(statistics.median(c) for c in costs)
 
 
 def experiment_all(p, compiled_runs: bool) -> tuple[float, float]:
@@ -233,7 +236,7 @@ def main() -> None:
     p = params.load()
     ours_kf = step_cost_us(p, steady=False)
     ours_ss = step_cost_us(p, steady=True)
-    fast = compiled_cost_us(p)
+    (fast,) = compiled_costs_us(p)
     tick = engine_tick_us(p)
     naive = straightforward_cost_us(p)
     print(f"engine step (plant + filterpy KalmanFilter + AM-SFC), median: {ours_kf:8.1f} us")
@@ -247,21 +250,22 @@ def main() -> None:
     learn = with_values(p, {"controller.learn": True})
     plain, ours_learn = paired_step_costs_us(p, learn)
     # three periods of 1/20 Hz, so that two are learned and two period ends run
-    fast_learn, fast_3 = compiled_cost_us(learn, per=12000), compiled_cost_us(p, per=12000)
+    fast_learn, fast_3 = compiled_costs_us(learn, p, per=12000)
     print(
         f"with controller.learn: engine step (steady gain) {ours_learn:.1f} us "
         f"({ours_learn / plain:.2f}x without, measured in turn), compiled period over 3 periods "
-        f"{fast_learn:.2f} us ({fast_learn / fast_3:.2f}x); the period's end, once a period, "
+        f"{fast_learn:.2f} us ({fast_learn / fast_3:.2f}x, interleaved); the period's end, "
+        f"once a period, "
         f"{period_end_us(4000):.0f} us at 4000 slots (1/20 Hz), "
         f"{period_end_us(20000):.0f} us at 20000 (1/100 Hz)"
     )
     unguarded = with_values(p, {"controller.saturation_guard": False})
     bare, guarded = paired_step_costs_us(unguarded, p)
-    fast_bare = compiled_cost_us(unguarded)
+    fast_guarded, fast_bare = compiled_costs_us(p, unguarded)
     print(
         f"with controller.saturation_guard (on by default): engine step (steady gain) "
         f"{guarded:.1f} us ({guarded / bare:.2f}x without, measured in turn), compiled period "
-        f"{fast:.2f} us ({fast / fast_bare:.2f}x)"
+        f"{fast_guarded:.2f} us ({fast_guarded / fast_bare:.2f}x, interleaved)"
     )
     for period in (0.002, 0.001, 0.0005, 0.0002):
         p50, p99 = sleep_lateness_us(period)
